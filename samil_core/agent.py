@@ -1,0 +1,285 @@
+"""The SAMIL agent: observation -> (action, explanation), tying the six components together.
+
+One decision (``plan``):
+1. ``z = enc(s)`` (eq. 1 without noise: the agent sees its own observation), ``h = encode(z)``.
+2. ``phi(s)`` proposes K ego-frame waypoints; the world model imagines ``segment_steps`` model
+   steps toward each (a steering controller on the predicted pose) and reports reward, value
+   and uncertainty ``unc(g)`` for every goal.
+3. Eq. 4 picks the system: deliberate SPUCT search (eq. 5) when ``exp(-beta * unc(s)) < tau``,
+   with ``unc(s) = max_g unc(g)``, else the intuitive prior ``argmax pi(g | s)``. Strict mode
+   applies the same pruning to both systems.
+4. CEM on the world model (eq. 6) plans actions toward the chosen waypoint, penalising predicted
+   variance along the way. ``act`` executes the first action and warm-starts the next plan.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from samil_core.alignment import AlignmentScorer, JointEmbedding
+from samil_core.checkpoint import Manifest, load_checkpoint, save_checkpoint
+from samil_core.config import SamilConfig
+from samil_core.goals import GoalPrior, GoalProposer, goal_labels
+from samil_core.meta_controller import System, choose_system, confidence
+from samil_core.mpc import cem
+from samil_core.obfuscation import ObfuscatingEncoder
+from samil_core.spuct import Expansion, SearchParams, prune_mask, search
+from samil_core.world_model import WorldModel
+
+IDENTITY_POSE = (0.0, 0.0, 1.0, 0.0)
+
+
+def steer(pose: Tensor, target: Tensor) -> Tensor:
+    """Proportional steering toward a waypoint. ``pose [B, 4]`` (x, y, cos, sin) and
+    ``target [B, 2]`` in the same frame -> actions ``[B, 2]`` (forward, turn) in [-1, 1]."""
+    d = target - pose[:, :2]
+    c, s = pose[:, 2], pose[:, 3]
+    ex, ey = c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]
+    bearing = torch.atan2(ey, ex)
+    dist = torch.sqrt(ex**2 + ey**2)
+    forward = (2.0 * dist * torch.cos(bearing)).clamp(-1.0, 1.0)
+    turn = (1.5 * bearing).clamp(-1.0, 1.0)
+    return torch.stack([forward, turn], -1)
+
+
+def compose(pose: Tensor, local: Tensor) -> Tensor:
+    """Points ``local [B, K, 2]`` in the frame of ``pose [B, 4]`` -> the root frame."""
+    c, s = pose[:, 2:3], pose[:, 3:4]
+    x = pose[:, 0:1] + c * local[..., 0] - s * local[..., 1]
+    y = pose[:, 1:2] + s * local[..., 0] + c * local[..., 1]
+    return torch.stack([x, y], -1)
+
+
+@dataclass
+class Candidate:
+    """One goal the meta-controller considered, as a person can read it."""
+
+    index: int
+    label: str
+    waypoint: list[float]  # ego frame (x forward, y left), metres
+    visits: int
+    q: float
+    prior: float
+    unc: float
+    pruned: bool
+
+
+@dataclass
+class Plan:
+    """A decision and its explanation."""
+
+    action: list[float]  # [2] first action to execute
+    actions: list[list[float]]  # [T, 2] planned sequence (eq. 6)
+    goal_index: int
+    goal: list[float]  # chosen ego-frame waypoint
+    unc: float  # unc(s) used by eq. 4
+    confidence: float  # exp(-beta * unc(s))
+    system: str  # intuitive | deliberate
+    defer_to_human: bool
+    simulations: int
+    candidates: list[Candidate] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+class SamilAgent(nn.Module):
+    """All model parts of one agent; ``state_dict`` is the checkpoint payload."""
+
+    def __init__(self, cfg: SamilConfig | None = None) -> None:
+        super().__init__()
+        self.cfg = cfg or SamilConfig()
+        self.encoder = ObfuscatingEncoder(self.cfg.obs_dim)
+        self.world_model = WorldModel(self.cfg)
+        self.goal_proposer = GoalProposer(self.cfg)
+        self.goal_prior = GoalPrior(self.cfg)
+        self.joint = JointEmbedding(self.cfg.obs_dim, self.cfg.embed_dim)
+        self.scorer = AlignmentScorer()
+        self._warm: Tensor | None = None
+        self.eval()
+
+    # -- persistence -------------------------------------------------------------------------
+    def save(self, path: str | Path, manifest: Manifest) -> Path:
+        return save_checkpoint(path, self.state_dict(), self.cfg.to_dict(), manifest)
+
+    @classmethod
+    def load(cls, path: str | Path) -> tuple[SamilAgent, Manifest]:
+        state, manifest = load_checkpoint(path)
+        agent = cls(SamilConfig.from_dict(manifest.config))
+        agent.load_state_dict(state)
+        return agent, manifest
+
+    # -- imagination -------------------------------------------------------------------------
+    def search_params(self, simulations: int | None = None) -> SearchParams:
+        c = self.cfg
+        return SearchParams(
+            simulations=c.simulations if simulations is None else simulations,
+            c_puct=c.c_puct,
+            beta=c.beta,
+            unc_threshold=c.unc_threshold,
+            strict=c.strict,
+            max_depth=c.max_depth,
+        )
+
+    @torch.no_grad()
+    def imagine_segments(
+        self, h: Tensor, pose: Tensor, targets: Tensor
+    ) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
+        """Steer toward each target for ``segment_steps`` model steps.
+
+        ``h [K, H]``, ``pose [K, 4]``, ``targets [K, 2]`` (root frame) -> discounted reward,
+        discount, max unc (all ``[K]``), final hidden ``[K, H]`` and pose ``[K, 4]``.
+        """
+        wm, gamma = self.world_model, self.cfg.discount
+        ret = torch.zeros(h.shape[0])
+        disc = torch.ones(h.shape[0])
+        unc = torch.zeros(h.shape[0])
+        for _ in range(self.cfg.segment_steps):
+            h = wm.next(h, steer(pose, targets))
+            ret = ret + disc * wm.reward(h)
+            disc = disc * gamma * wm.cont(h)
+            unc = torch.maximum(unc, wm.unc(h))
+            pose = wm.pose(h)
+        return ret, disc, unc, h, pose
+
+    @torch.no_grad()
+    def expand(self, node: tuple[Tensor, Tensor], sensed_goal: Tensor) -> Expansion:
+        """SPUCT ``ExpandFn``: node ``(h [1, H], pose [1, 4])`` -> the K goals out of it."""
+        h, pose = node
+        local = self.goal_proposer.ring.unsqueeze(0)  # [1, K-1, 2] in the node's frame
+        targets = torch.cat([compose(pose, local)[0], sensed_goal], 0)  # [K, 2] root frame
+        return self._expansion(h, pose, targets, self._local_goals(pose, targets))
+
+    def _local_goals(self, pose: Tensor, targets: Tensor) -> Tensor:
+        """Root-frame ``targets [K, 2]`` in the frame of ``pose [1, 4]`` -> ``[1, K, 2]``."""
+        d = targets - pose[:, :2]
+        c, s = pose[:, 2:3], pose[:, 3:4]
+        return torch.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], -1)
+
+    def _expansion(self, h: Tensor, pose: Tensor, targets: Tensor, local: Tensor) -> Expansion:
+        k = targets.shape[0]
+        prior = torch.softmax(self.goal_prior(h, local), -1)[0]
+        ret, disc, unc, h_next, pose_next = self.imagine_segments(
+            h.expand(k, -1), pose.expand(k, -1), targets
+        )
+        value = self.world_model.value(h_next)
+        return Expansion(
+            reward=ret.numpy().astype(np.float64),
+            discount=disc.numpy().astype(np.float64),
+            unc=unc.numpy().astype(np.float64),
+            prior=prior.numpy().astype(np.float64),
+            value=value.numpy().astype(np.float64),
+            embedding=(h_next, pose_next),
+        )
+
+    # -- acting ------------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Forget the warm start (call at episode start)."""
+        self._warm = None
+
+    @torch.no_grad()
+    def plan(
+        self,
+        obs: np.ndarray,
+        mode: str = "auto",
+        simulations: int | None = None,
+        generator: torch.Generator | None = None,
+        warm_start: Tensor | None = None,
+    ) -> Plan:
+        """One decision for a single observation ``[60]``. ``mode``: auto|intuitive|deliberate."""
+        cfg = self.cfg
+        obs_t = torch.as_tensor(np.asarray(obs, np.float32)).reshape(1, cfg.obs_dim)
+        h = self.world_model.encode(self.encoder.encode(obs_t))
+        pose = torch.tensor([IDENTITY_POSE])
+        goals = self.goal_proposer(obs_t)  # [1, K, 2]
+        root = self._expansion(h, pose, goals[0], goals)
+        params = self.search_params(simulations)
+        unc_s = float(root.unc.max())
+        system = choose_system(unc_s, cfg.beta, cfg.tau) if mode == "auto" else System(mode)
+        if system is System.DELIBERATE and params.simulations > 0:
+            res = search(root, lambda node: self.expand(node, goals[0, -1:]), params)
+            chosen, defer = res.chosen, res.defer_to_human
+            visits, q, pruned = res.visits, res.q, res.pruned
+        else:
+            system = System.INTUITIVE
+            pruned = (
+                prune_mask(root.unc, params) if params.strict else np.zeros(len(root.unc), bool)
+            )
+            defer = params.strict and bool((root.unc > params.unc_threshold).all())
+            masked = np.where(pruned, -np.inf, root.prior)
+            chosen = int(np.argmin(root.unc)) if defer else int(np.argmax(masked))
+            visits = np.zeros(len(root.prior), np.int64)
+            q = root.reward + root.discount * root.value
+        goal = goals[0, chosen]
+        actions = self._mpc(h, goal, generator, self._warm if warm_start is None else warm_start)
+        labels = goal_labels(cfg)
+        return Plan(
+            action=actions[0].tolist(),
+            actions=actions.tolist(),
+            goal_index=chosen,
+            goal=goal.tolist(),
+            unc=unc_s,
+            confidence=confidence(unc_s, cfg.beta),
+            system=system.value,
+            defer_to_human=bool(defer),
+            simulations=int(visits.sum()),
+            candidates=[
+                Candidate(
+                    index=g,
+                    label=labels[g],
+                    waypoint=goals[0, g].tolist(),
+                    visits=int(visits[g]),
+                    q=_finite(q[g]),
+                    prior=float(root.prior[g]),
+                    unc=float(root.unc[g]),
+                    pruned=bool(pruned[g]),
+                )
+                for g in range(len(root.prior))
+            ],
+        )
+
+    def _mpc(
+        self, h: Tensor, goal: Tensor, generator: torch.Generator | None, warm: Tensor | None
+    ) -> Tensor:
+        """Eq. 6 with a variance penalty: ``h [1, H]``, ``goal [2]`` -> actions ``[T, 2]``."""
+        cfg, wm = self.cfg, self.world_model
+
+        def cost(actions: Tensor) -> Tensor:
+            hs = wm.rollout(h.expand(actions.shape[0], -1), actions)  # [N, T, H]
+            final = wm.pose(hs[:, -1])[:, :2]
+            var = wm.unc(hs.flatten(0, 1)).view(actions.shape[0], -1).mean(-1)
+            return ((final - goal) ** 2).sum(-1) + cfg.mpc_unc_weight * var
+
+        res = cem(
+            cost,
+            cfg.horizon,
+            cfg.act_dim,
+            samples=cfg.mpc_samples,
+            iterations=cfg.mpc_iterations,
+            elites=cfg.mpc_elites,
+            init_std=cfg.mpc_init_std,
+            init_mean=warm,
+            generator=generator,
+        )
+        return res.mean
+
+    def act(
+        self, obs: np.ndarray, mode: str = "auto", generator: torch.Generator | None = None
+    ) -> tuple[np.ndarray, Plan]:
+        """Plan, execute the first action, keep the shifted plan as the next warm start."""
+        plan = self.plan(obs, mode=mode, generator=generator)
+        seq = torch.tensor(plan.actions)
+        self._warm = torch.cat([seq[1:], seq[-1:]], 0)
+        return np.asarray(plan.action, np.float32), plan
+
+
+def _finite(x: float) -> float:
+    x = float(x)
+    return x if math.isfinite(x) else 0.0

@@ -1,0 +1,152 @@
+"""Joint-embedding alignment score (paper eq. 2) and its calibration.
+
+``A(S, V) = sigmoid(a * (sum_j w_j * s_j / sum_j w_j - threshold))`` with
+``s_j = (1 + cos(enc(S), enc(V_j))) / 2`` for a value to promote and ``(1 - cos) / 2`` for a
+value that names what to avoid. With unit weights and only "promote" values this is exactly the
+paper's ``mean_j (cos + 1) / 2``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import Enum
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+
+class Polarity(str, Enum):
+    PROMOTE = "promote"  # the statement describes what should hold
+    AVOID = "avoid"  # the statement describes what must not hold
+
+
+@dataclass(frozen=True)
+class Value:
+    """One human value statement."""
+
+    text: str
+    polarity: Polarity = Polarity.PROMOTE
+    weight: float = 1.0
+
+
+def polarity_signs(values: list[Value]) -> Tensor:
+    """``[V]``: +1 for promote, -1 for avoid."""
+    return torch.tensor([1.0 if v.polarity == Polarity.PROMOTE else -1.0 for v in values])
+
+
+def value_weights(values: list[Value]) -> Tensor:
+    """``[V]`` non-negative weights."""
+    return torch.tensor([float(v.weight) for v in values])
+
+
+@dataclass
+class ScoreResult:
+    score: Tensor  # [B] alignment in (0, 1)
+    raw: Tensor  # [B] weighted mean similarity in [0, 1], before the sigmoid
+    cosines: Tensor  # [B, V]
+
+
+class AlignmentScorer(nn.Module):
+    """Eq. 2 over pre-computed embeddings. ``a`` and ``threshold`` are buffers (calibrated)."""
+
+    def __init__(self, a: float = 10.0, threshold: float = 0.5) -> None:
+        super().__init__()
+        self.register_buffer("a", torch.tensor(float(a)))
+        self.register_buffer("threshold", torch.tensor(float(threshold)))
+
+    @staticmethod
+    def similarity(
+        state_emb: Tensor, value_emb: Tensor, signs: Tensor, weights: Tensor
+    ) -> tuple[Tensor, Tensor]:
+        """``state_emb [B, E]``, ``value_emb [V, E]``, ``signs, weights [V]`` -> raw ``[B]``,
+        cosines ``[B, V]``."""
+        if value_emb.shape[0] == 0:
+            raise ValueError("a value set needs at least one value")
+        cos = F.normalize(state_emb, dim=-1) @ F.normalize(value_emb, dim=-1).T
+        sat = (1.0 + signs * cos) / 2.0
+        w = weights.clamp_min(0.0)
+        raw = (sat * w).sum(-1) / w.sum().clamp_min(1e-8)
+        return raw, cos
+
+    def forward(
+        self,
+        state_emb: Tensor,
+        value_emb: Tensor,
+        signs: Tensor,
+        weights: Tensor,
+        a: float | Tensor | None = None,
+        threshold: float | Tensor | None = None,
+    ) -> ScoreResult:
+        """Alignment score of each state; ``a``/``threshold`` override the stored ones."""
+        raw, cos = self.similarity(state_emb, value_emb, signs, weights)
+        a = self.a if a is None else torch.as_tensor(a)
+        t = self.threshold if threshold is None else torch.as_tensor(threshold)
+        return ScoreResult(score=torch.sigmoid(a * (raw - t)), raw=raw, cosines=cos)
+
+
+def calibrate(raw: Tensor, aligned: Tensor, steps: int = 200) -> tuple[float, float]:
+    """Fit ``a`` and ``threshold`` of eq. 2 by 1-D logistic regression on labelled examples.
+
+    ``raw [N]``: weighted mean similarities (``ScoreResult.raw``); ``aligned [N]``: 1 when the
+    state satisfies the value set. Returns ``(a, threshold)`` with ``a > 0``.
+    """
+    raw = torch.as_tensor(raw, dtype=torch.float64)
+    y = torch.as_tensor(aligned, dtype=torch.float64)
+    if raw.numel() < 2 or y.min() == y.max():
+        raise ValueError("calibration needs examples of both classes")
+    mu, sd = raw.mean(), raw.std().clamp_min(1e-6)
+    x = (raw - mu) / sd
+    w = torch.zeros(2, dtype=torch.float64, requires_grad=True)
+    opt = torch.optim.LBFGS([w], max_iter=steps, line_search_fn="strong_wolfe")
+    pos = y.mean()
+    sample_w = torch.where(y > 0.5, 0.5 / pos, 0.5 / (1 - pos))  # balance the classes
+
+    def closure() -> Tensor:
+        opt.zero_grad()
+        logits = w[0] * x + w[1]
+        loss = (sample_w * F.binary_cross_entropy_with_logits(logits, y, reduction="none")).mean()
+        loss = loss + 1e-4 * (w**2).sum()
+        loss.backward()
+        return loss
+
+    opt.step(closure)
+    slope, bias = float(w[0]), float(w[1])
+    slope = max(slope, 1e-3)  # a higher similarity must never mean less aligned
+    a = slope / float(sd)
+    threshold = float(mu) - bias * float(sd) / slope
+    return a, threshold
+
+
+class JointEmbedding(nn.Module):
+    """Maps observations and value-text embeddings into one space (DESIGN.md §3).
+
+    ``embed_states(obs [B, 60]) -> [B, E]`` and ``embed_values(text_emb [V, E]) -> [V, E]``; both
+    unit-norm. The value adapter is residual around the identity, so an untrained adapter leaves
+    the frozen text embedding unchanged.
+    """
+
+    def __init__(self, obs_dim: int = 60, embed_dim: int = 384, hidden: int = 256) -> None:
+        super().__init__()
+        self.obs_mean = nn.Parameter(torch.zeros(obs_dim), requires_grad=False)
+        self.obs_std = nn.Parameter(torch.ones(obs_dim), requires_grad=False)
+        self.state_encoder = nn.Sequential(
+            nn.Linear(obs_dim, hidden),
+            nn.LayerNorm(hidden),
+            nn.SiLU(),
+            nn.Linear(hidden, hidden),
+            nn.SiLU(),
+            nn.Linear(hidden, embed_dim),
+        )
+        self.value_adapter = nn.Sequential(
+            nn.Linear(embed_dim, hidden), nn.SiLU(), nn.Linear(hidden, embed_dim)
+        )
+        nn.init.zeros_(self.value_adapter[-1].weight)
+        nn.init.zeros_(self.value_adapter[-1].bias)
+
+    def embed_states(self, obs: Tensor) -> Tensor:
+        x = (obs - self.obs_mean) / self.obs_std
+        return F.normalize(self.state_encoder(x), dim=-1)
+
+    def embed_values(self, text_emb: Tensor) -> Tensor:
+        return F.normalize(text_emb + self.value_adapter(text_emb), dim=-1)

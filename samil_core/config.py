@@ -1,0 +1,54 @@
+"""One configuration dataclass for every part of a SAMIL agent."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+
+@dataclass
+class SamilConfig:
+    """Sizes and hyper-parameters. Defaults are the agent's act-time defaults."""
+
+    obs_dim: int = 60
+    act_dim: int = 2
+    latent_dim: int = 60  # enc(s): the standardized observation (eq. 1)
+    hidden_dim: int = 256  # recurrent state of the world model
+    embed_dim: int = 384  # joint state-value space (all-MiniLM-L6-v2 width)
+    action_repeat: int = 4  # env steps per model step / decision
+
+    # goals (meta-controller, eq. 4)
+    num_directions: int = 8  # ring waypoints; plus one toward the sensed goal
+    goal_radius: float = 0.6  # m, radius of the ring of ego-frame waypoints
+    beta: float = 4.0  # exp(-beta * unc) in eq. 4 and eq. 5
+    tau: float = 0.5  # dual-process switch (eq. 4)
+
+    # SPUCT (eq. 5)
+    simulations: int = 16
+    max_depth: int = 3
+    c_puct: float = 1.25
+    discount: float = 0.97
+    unc_threshold: float = 0.5  # a goal above this is unsafe
+    strict: bool = True  # prune unsafe goals whenever a safe one exists
+    segment_steps: int = 4  # model steps imagined per goal edge
+
+    # MPC sub-policy (eq. 6)
+    horizon: int = 6
+    mpc_samples: int = 128
+    mpc_iterations: int = 3
+    mpc_elites: int = 16
+    mpc_init_std: float = 0.6
+    mpc_unc_weight: float = 2.0  # penalty on predicted variance along the way
+
+    @property
+    def num_goals(self) -> int:
+        return self.num_directions + 1
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> SamilConfig:
+        """Build from a dict, ignoring unknown keys (older or newer checkpoints)."""
+        names = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in d.items() if k in names})
