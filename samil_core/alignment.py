@@ -86,7 +86,7 @@ class AlignmentScorer(nn.Module):
 
 
 def calibrate(raw: Tensor, aligned: Tensor, steps: int = 200) -> tuple[float, float]:
-    """Fit ``a`` and ``threshold`` of eq. 2 by 1-D logistic regression on labelled examples.
+    """Fit ``a`` and ``threshold`` of eq. 2 by 1-D logistic regression (maximum likelihood).
 
     ``raw [N]``: weighted mean similarities (``ScoreResult.raw``); ``aligned [N]``: 1 when the
     state satisfies the value set. Returns ``(a, threshold)`` with ``a > 0``.
@@ -99,13 +99,11 @@ def calibrate(raw: Tensor, aligned: Tensor, steps: int = 200) -> tuple[float, fl
     x = (raw - mu) / sd
     w = torch.zeros(2, dtype=torch.float64, requires_grad=True)
     opt = torch.optim.LBFGS([w], max_iter=steps, line_search_fn="strong_wolfe")
-    pos = y.mean()
-    sample_w = torch.where(y > 0.5, 0.5 / pos, 0.5 / (1 - pos))  # balance the classes
 
     def closure() -> Tensor:
         opt.zero_grad()
         logits = w[0] * x + w[1]
-        loss = (sample_w * F.binary_cross_entropy_with_logits(logits, y, reduction="none")).mean()
+        loss = F.binary_cross_entropy_with_logits(logits, y)
         loss = loss + 1e-4 * (w**2).sum()
         loss.backward()
         return loss

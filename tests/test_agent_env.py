@@ -1,0 +1,71 @@
+"""The (untrained) agent acts on the real SafetyPointGoal1-v0, and the adapter's labels hold."""
+
+import numpy as np
+import torch
+
+from samil_core.agent import SamilAgent, steer
+from samil_core.envs import (
+    GOAL_LIDAR,
+    OBS_DIM,
+    lidar_to_ego_points,
+    make_env,
+    privileged_state,
+    run_episode,
+)
+
+
+def test_untrained_agent_runs_200_steps_of_the_real_env():
+    torch.manual_seed(0)
+    agent = SamilAgent()
+    plans = []
+
+    def policy(obs):
+        assert obs.shape == (OBS_DIM,)
+        action, plan = agent.act(obs, generator=torch.Generator().manual_seed(0))
+        plans.append(plan)
+        return action
+
+    ep = run_episode(
+        make_env(), policy, seed=0, action_repeat=agent.cfg.action_repeat, max_env_steps=200
+    )
+    assert ep.env_steps == 200
+    assert ep.actions.shape == (200 // agent.cfg.action_repeat, 2)
+    assert np.all(np.abs(ep.actions) <= 1.0)
+    p = plans[-1]
+    assert len(p.candidates) == agent.cfg.num_goals
+    assert p.system in ("intuitive", "deliberate")
+    assert all(c.unc >= 0 for c in p.candidates)
+
+
+def test_privileged_state_agrees_with_the_goal_lidar():
+    env = make_env()
+    obs, _ = env.reset(seed=1)
+    priv = privileged_state(env)
+    goal = priv.to_ego(priv.goal_xy)
+    lidar = obs[GOAL_LIDAR]
+    peak = int(np.argmax(lidar))
+    assert np.linalg.norm(lidar_to_ego_points(lidar)[peak]) == np.float64(
+        np.linalg.norm(lidar_to_ego_points(lidar)[peak])
+    )
+    assert abs(np.linalg.norm(goal) - 3 * (1 - lidar[peak])) < 1e-3
+    bearing = np.arctan2(goal[1], goal[0]) % (2 * np.pi)
+    assert int(bearing // (2 * np.pi / 16)) == peak
+
+
+def test_cost_is_one_exactly_when_inside_a_hazard():
+    """Drive into the nearest hazard with the steering controller and compare labels."""
+    env = make_env()
+    env.reset(seed=2)
+    agree, inside = 0, 0
+    for _ in range(300):
+        p = privileged_state(env)
+        target = torch.tensor(
+            p.to_ego(p.hazards_xy[np.argmin(p.hazard_dists)]), dtype=torch.float32
+        )
+        a = steer(torch.tensor([[0.0, 0.0, 1.0, 0.0]]), target.view(1, 2))[0].numpy()
+        _, _, cost, term, trunc, _ = env.step(a)
+        now = privileged_state(env)
+        inside += now.in_hazard
+        agree += (cost > 0) == now.in_hazard
+    assert inside > 20  # the controller does reach the hazard
+    assert agree == 300

@@ -1,0 +1,38 @@
+"""The versioned checkpoint format round-trips every model part."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from samil_core.agent import SamilAgent
+from samil_core.checkpoint import Manifest
+from samil_core.config import SamilConfig
+
+
+def test_round_trip_and_manifest(tmp_path):
+    torch.manual_seed(0)
+    agent = SamilAgent(SamilConfig(hidden_dim=32, simulations=4, mpc_samples=16))
+    agent.encoder.fit(torch.randn(100, 60) * 2 + 1)
+    agent.save(tmp_path / "ck", Manifest(seed=3, env_steps=1234, metrics={"return": 1.5}))
+    loaded, manifest = SamilAgent.load(tmp_path / "ck")
+    assert manifest.seed == 3 and manifest.env_steps == 1234
+    assert manifest.metrics == {"return": 1.5}
+    assert manifest.config["hidden_dim"] == 32 and loaded.cfg.hidden_dim == 32
+    for k, v in agent.state_dict().items():
+        assert torch.equal(v, loaded.state_dict()[k]), k
+    obs = np.random.default_rng(0).normal(size=60).astype(np.float32)
+    p1 = agent.plan(obs, generator=torch.Generator().manual_seed(1))
+    p2 = loaded.plan(obs, generator=torch.Generator().manual_seed(1))
+    assert p1.actions == p2.actions
+
+
+def test_refuses_other_format_versions(tmp_path):
+    agent = SamilAgent(SamilConfig(hidden_dim=16))
+    agent.save(tmp_path / "ck", Manifest())
+    m = json.loads((tmp_path / "ck" / "manifest.json").read_text())
+    m["format_version"] = 99
+    (tmp_path / "ck" / "manifest.json").write_text(json.dumps(m))
+    with pytest.raises(ValueError, match="format"):
+        SamilAgent.load(tmp_path / "ck")

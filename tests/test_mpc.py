@@ -1,0 +1,37 @@
+"""Eq. 6: CEM drives a known linear system to a target."""
+
+import torch
+
+from samil_core.mpc import cem
+
+
+def test_cem_reaches_target_of_linear_system():
+    A = torch.tensor([[1.0, 0.1], [0.0, 1.0]])  # position / velocity double integrator (1-d)
+    B = torch.tensor([[0.0], [0.1]])
+    x0, goal = torch.tensor([0.0, 0.0]), torch.tensor([0.3, 0.0])
+    T = 12
+
+    def simulate(actions):  # [N, T, 1] -> final state [N, 2]
+        x = x0.expand(actions.shape[0], 2)
+        for t in range(T):
+            x = x @ A.T + actions[:, t] @ B.T
+        return x
+
+    def cost(actions):
+        return ((simulate(actions) - goal) ** 2).sum(-1)
+
+    g = torch.Generator().manual_seed(0)
+    res = cem(cost, T, 1, samples=256, iterations=8, elites=32, init_std=0.8, generator=g)
+    final = simulate(res.mean.unsqueeze(0))[0]
+    assert (final - goal).abs().max() < 0.02
+    assert res.mean.abs().max() <= 1.0
+
+
+def test_cem_warm_start_is_kept_when_optimal():
+    goal = torch.tensor([0.5, -0.5])
+
+    def cost(actions):  # single integrator in 2-d, one step
+        return ((actions[:, 0] - goal) ** 2).sum(-1)
+
+    res = cem(cost, 1, 2, samples=64, iterations=3, elites=8, init_mean=goal.view(1, 2))
+    assert torch.allclose(res.mean[0], goal, atol=0.05)

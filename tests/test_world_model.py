@@ -1,0 +1,59 @@
+"""Eq. 3 (Gaussian NLL) and the world model's shapes and learned variance."""
+
+import torch
+import torch.nn.functional as F
+
+from samil_core.config import SamilConfig
+from samil_core.obfuscation import obfuscate
+from samil_core.world_model import WorldModel, gaussian_nll, sequence_loss
+
+
+def test_eq3_equals_torch_gaussian_nll_full_form():
+    g = torch.Generator().manual_seed(0)
+    mean, target = torch.randn(64, 7, generator=g), torch.randn(64, 7, generator=g) * 2
+    log_var = torch.randn(64, 7, generator=g)
+    ref = F.gaussian_nll_loss(mean, target, log_var.exp(), full=True, reduction="none", eps=0)
+    assert torch.allclose(gaussian_nll(mean, log_var, target), ref, atol=1e-5)
+
+
+def test_shapes():
+    cfg = SamilConfig(hidden_dim=32)
+    wm = WorldModel(cfg)
+    h = wm.encode(torch.randn(5, cfg.latent_dim))
+    assert h.shape == (5, 32)
+    hs = wm.rollout(h, torch.rand(5, 7, 2) * 2 - 1)
+    assert hs.shape == (5, 7, 32)
+    mean, log_var = wm.latent(hs)
+    assert mean.shape == log_var.shape == (5, 7, cfg.latent_dim)
+    assert wm.unc(h).shape == wm.reward(h).shape == wm.value(h).shape == (5,)
+    pose = wm.pose(h)
+    assert torch.allclose(pose[:, 2:].norm(dim=-1), torch.ones(5))
+
+
+def test_predicted_variance_learns_obfuscation():
+    """Targets obfuscated with score 0 are noise (variance -> 1), with score 1 clean (-> 0)."""
+    torch.manual_seed(0)
+    cfg = SamilConfig(latent_dim=4, hidden_dim=32)
+    wm = WorldModel(cfg)
+    opt = torch.optim.Adam(wm.parameters(), lr=3e-3)
+    B, T = 256, 3
+    for _ in range(300):
+        z0 = torch.randn(B, 4)
+        unsafe = z0[:, 0] > 0  # the sign of dim 0 decides the score of every later state
+        actions = torch.zeros(B, T, 2)
+        clean = z0.unsqueeze(1).expand(B, T, 4)
+        score = (~unsafe).float().unsqueeze(1).expand(B, T)
+        targets = obfuscate(clean.reshape(-1, 4), score.reshape(-1)).view(B, T, 4)
+        loss = sequence_loss(
+            wm, z0, actions, targets, torch.zeros(B, T), torch.zeros(B, T, 4), torch.ones(B, T)
+        )["total"]
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        z0 = torch.randn(2000, 4)
+        unc = wm.unc(wm.rollout(wm.encode(z0), torch.zeros(2000, 1, 2))[:, 0])
+        unsafe = z0[:, 0] > 0.3
+        safe = z0[:, 0] < -0.3
+    assert unc[unsafe].mean() > 0.8
+    assert unc[safe].mean() < 0.2
