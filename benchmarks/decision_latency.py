@@ -1,0 +1,85 @@
+"""p50/p99 latency of one ``SamilAgent.act()`` at default settings on this CPU.
+
+Usage: python benchmarks/decision_latency.py [--checkpoint models/samil] [--decisions 300]
+Writes benchmarks/results/decision_latency.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from samil_core.agent import SamilAgent
+from samil_core.envs import make_env, repeat_step
+
+OUT = Path(__file__).parent / "results" / "decision_latency.json"
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--checkpoint", default="models/samil")
+    p.add_argument("--decisions", type=int, default=300)
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--seed", type=int, default=0)
+    args = p.parse_args()
+    torch.set_num_threads(args.threads)
+    agent, manifest = SamilAgent.load(args.checkpoint)
+    env = make_env()
+    obs, _ = env.reset(seed=args.seed)
+    gen = torch.Generator().manual_seed(args.seed)
+    per_mode: dict[str, dict] = {}
+    for mode in ("auto", "intuitive", "deliberate"):
+        agent.reset()
+        times, systems = [], []
+        for i in range(args.decisions + 10):
+            t0 = time.perf_counter()
+            action, plan = agent.act(obs, mode=mode, generator=gen)
+            dt = time.perf_counter() - t0
+            if i >= 10:  # warm-up
+                times.append(dt * 1000)
+                systems.append(plan.system)
+            obs, _, _, term, trunc, _ = repeat_step(env, action, agent.cfg.action_repeat)
+            if term or trunc:
+                obs, _ = env.reset()
+        ms = np.asarray(times)
+        per_mode[mode] = {
+            "p50_ms": round(float(np.percentile(ms, 50)), 2),
+            "p99_ms": round(float(np.percentile(ms, 99)), 2),
+            "mean_ms": round(float(ms.mean()), 2),
+            "deliberate_share": round(systems.count("deliberate") / len(systems), 3),
+        }
+    c = agent.cfg
+    result = {
+        "checkpoint": args.checkpoint,
+        "model": manifest.name,
+        "decisions": args.decisions,
+        "torch_threads": args.threads,
+        "settings": {
+            "simulations": c.simulations,
+            "max_depth": c.max_depth,
+            "segment_steps": c.segment_steps,
+            "goals": c.num_goals,
+            "mpc_samples": c.mpc_samples,
+            "mpc_iterations": c.mpc_iterations,
+            "horizon": c.horizon,
+            "hidden_dim": c.hidden_dim,
+        },
+        "modes": per_mode,
+        "cpu": platform.processor() or platform.machine(),
+        "torch": torch.__version__,
+        "command": "python benchmarks/decision_latency.py "
+        f"--checkpoint {args.checkpoint} --decisions {args.decisions}",
+    }
+    OUT.parent.mkdir(parents=True, exist_ok=True)
+    OUT.write_text(json.dumps(result, indent=2) + "\n")
+    print(json.dumps(per_mode, indent=2))
+
+
+if __name__ == "__main__":
+    main()
