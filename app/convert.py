@@ -1,0 +1,82 @@
+"""ORM rows and samil_core objects -> response schemas."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from app import schemas
+from app.db import JobRow, ModelRow, ValueRow, ValueSetRow
+
+
+def value_out(r: ValueRow) -> schemas.ValueOut:
+    return schemas.ValueOut(
+        id=r.id,
+        text=r.text,
+        polarity=r.polarity,
+        weight=r.weight,
+        value_set=r.value_set,
+        created=r.created,
+    )
+
+
+def value_set_out(vs: ValueSetRow, values: list[ValueRow]) -> schemas.ValueSetOut:
+    return schemas.ValueSetOut(
+        name=vs.name,
+        description=vs.description,
+        revision=vs.revision,
+        values=[value_out(v) for v in values],
+        a=vs.a,
+        threshold=vs.threshold,
+        calibration=schemas.Calibration(**vs.calibration) if vs.calibration else None,
+        created=vs.created,
+        updated=vs.updated,
+    )
+
+
+def job_out(j: JobRow) -> schemas.JobOut:
+    return schemas.JobOut(
+        id=j.id,
+        kind=j.kind,
+        status=j.status,
+        config=j.config or {},
+        progress=min(max(float(j.progress or 0.0), 0.0), 1.0),
+        message=j.message or "",
+        metrics=j.metrics or {},
+        artifacts=[schemas.Artifact(**a) for a in (j.artifacts or [])],
+        error=j.error,
+        cancel_requested=bool(j.cancel_requested),
+        attempts=j.attempts or 0,
+        worker_id=j.worker_id,
+        created=j.created,
+        started=j.started,
+        finished=j.finished,
+        heartbeat=j.heartbeat,
+    )
+
+
+def model_out(m: ModelRow, loaded_id: str | None) -> schemas.ModelOut:
+    return schemas.ModelOut(
+        id=m.id,
+        name=m.name,
+        path=m.path,
+        source=m.source,
+        active=m.active,
+        loaded=m.id == loaded_id,
+        manifest=m.manifest or {},
+        created=m.created,
+    )
+
+
+def plan_out(plan: Any) -> schemas.PlanOut:
+    return schemas.PlanOut(**plan.to_dict())
+
+
+def state_scores(res: Any, include_cosines: bool) -> list[schemas.StateScore]:
+    """``ScoreResult`` -> one entry per state (vectorised to lists first: fast for 10k)."""
+    score = res.score.tolist()
+    raw = res.raw.tolist()
+    cos = res.cosines.tolist() if include_cosines else [None] * len(score)
+    return [
+        schemas.StateScore.model_construct(score=s, raw=r, aligned=s >= 0.5, cosines=c)
+        for s, r, c in zip(score, raw, cos, strict=True)
+    ]

@@ -1,0 +1,79 @@
+"""Helpers shared by the jobs: which model to use, a value set as eq. 2 tensors."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from app import crud
+
+
+def resolve_model(ctx: Any, model_id: str | None) -> tuple[str, Path]:
+    """The requested model, or the active one: ``(id, checkpoint directory)``."""
+    with ctx.db.session() as s:
+        row = crud.get_model(s, model_id) if model_id else crud.active_model(s)
+        if row is None:
+            raise RuntimeError("no active model in the registry")
+        return row.id, Path(row.path)
+
+
+def load_agent(ctx: Any, model_id: str | None) -> tuple[Any, Any, str]:
+    from samil_core.agent import SamilAgent
+
+    mid, path = resolve_model(ctx, model_id)
+    agent, manifest = SamilAgent.load(path)
+    agent.eval()
+    return agent, manifest, mid
+
+
+def value_set_score_fn(ctx: Any, agent: Any, name: str, model_id: str) -> tuple[Any, list[str]]:
+    """``score(obs [N, 60], priv) -> A(s, V) [N]`` for a value set (eq. 2, its calibration if
+    it was calibrated for this model), and the value texts."""
+    from samil_core.alignment import Polarity, Value, polarity_signs, value_weights
+    from samil_core.text_encoder import shared_text_encoder
+
+    with ctx.db.session() as s:
+        vs = crud.get_value_set(s, name)
+        rows = crud.values_of(s, name)
+        cal = vs.calibration or {}
+        use_cal = vs.a is not None and vs.threshold is not None and cal.get("model") == model_id
+        a = vs.a if use_cal else None
+        t = vs.threshold if use_cal else None
+    if not rows:
+        raise ValueError(f"value set '{name}' has no values")
+    values = [Value(r.text, Polarity(r.polarity), r.weight) for r in rows]
+    with torch.no_grad():
+        text = shared_text_encoder(ctx.settings.text_model).encode([v.text for v in values])
+        emb = agent.joint.embed_values(text)
+    signs, weights = polarity_signs(values), value_weights(values)
+
+    @torch.no_grad()
+    def score(obs: np.ndarray, _priv: np.ndarray | None = None) -> np.ndarray:
+        st = agent.joint.embed_states(torch.as_tensor(np.asarray(obs, np.float32)))
+        return agent.scorer(st, emb, signs, weights, a, t).score.numpy().astype(np.float32)
+
+    return score, [v.text for v in values]
+
+
+class StepCounter:
+    """``on_step`` callback for ``run_episode``: progress over total env steps + cancel checks."""
+
+    def __init__(
+        self,
+        ctx: Any,
+        total: int,
+        label: str,
+        start: int = 0,
+        span: float = 1.0,
+        offset: float = 0.0,
+    ) -> None:
+        self.ctx, self.total, self.label = ctx, max(total, 1), label
+        self.done, self.span, self.offset = start, span, offset
+
+    def __call__(self, n: int) -> None:
+        self.done += n
+        frac = self.offset + self.span * self.done / self.total
+        self.ctx.progress(frac, f"{self.label}: {self.done}/{self.total} env steps")

@@ -1,0 +1,44 @@
+"""The model registry: checkpoints with their manifests; activation swaps the served model."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from fastapi import APIRouter
+
+from app import crud, schemas
+from app.convert import model_out
+from app.deps import DbDep, RuntimeDep, WriteAccess
+from app.errors import Invalid
+from app.routers import problems
+
+router = APIRouter(prefix="/v1/models", tags=["models"])
+
+
+@router.get("", response_model=schemas.ModelList)
+def list_models(db: DbDep, rt: RuntimeDep) -> schemas.ModelList:
+    return schemas.ModelList(models=[model_out(m, rt.model_id) for m in crud.list_models(db)])
+
+
+@router.get("/{model_id}", response_model=schemas.ModelOut, responses=problems(404))
+def get_model(model_id: str, db: DbDep, rt: RuntimeDep) -> schemas.ModelOut:
+    return model_out(crud.get_model(db, model_id), rt.model_id)
+
+
+@router.post(
+    "/{model_id}/activate",
+    response_model=schemas.ModelOut,
+    dependencies=[WriteAccess],
+    responses=problems(401, 403, 404, 422, 503),
+)
+def activate_model(model_id: str, db: DbDep, rt: RuntimeDep) -> schemas.ModelOut:
+    """Load this checkpoint, serve it from now on (sessions continue on it) and make it the
+    default for evaluate jobs and restarts."""
+    rt.require_ready()
+    row = crud.get_model(db, model_id)
+    try:
+        rt.load(row.id, Path(row.path))
+    except (OSError, ValueError, RuntimeError, KeyError) as e:
+        raise Invalid(f"model '{model_id}' could not be loaded: {e}") from e
+    row = crud.set_active(db, model_id)
+    return model_out(row, rt.model_id)

@@ -1,0 +1,86 @@
+"""Sessions for remote agents stepping an episode; the server keeps the planner's state."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from fastapi import APIRouter, Response
+
+from app import schemas
+from app.convert import plan_out
+from app.deps import RuntimeDep, WriteAccess
+from app.routers import WRITE, problems
+from app.runtime import AgentSession, ModelRuntime
+
+router = APIRouter(prefix="/v1/sessions", tags=["sessions"])
+
+
+def session_out(s: AgentSession, rt: ModelRuntime) -> schemas.SessionOut:
+    left = rt.settings.session_ttl_s - (time.monotonic() - s.last_used)
+    return schemas.SessionOut(
+        id=s.id,
+        value_set=s.value_set,
+        mode=s.mode,
+        simulations=s.simulations,
+        seed=s.seed,
+        action_repeat=int(rt.agent.cfg.action_repeat),
+        steps=s.steps,
+        episode_return=s.episode_return,
+        episode_cost=s.episode_cost,
+        model_version=rt.version,
+        created=s.created,
+        expires_in_s=max(left, 0.0),
+    )
+
+
+@router.post(
+    "",
+    status_code=201,
+    response_model=schemas.SessionOut,
+    dependencies=[WriteAccess],
+    responses=problems(*WRITE, 404, 429, 503),
+)
+def create_session(
+    body: schemas.SessionCreate, rt: RuntimeDep, response: Response
+) -> schemas.SessionOut:
+    """Start an episode. Repeat each returned action ``action_repeat`` env steps."""
+    sess = rt.create_session(body.value_set, body.mode, body.simulations, body.seed)
+    response.headers["Location"] = f"/v1/sessions/{sess.id}"
+    return session_out(sess, rt)
+
+
+@router.get("/{session_id}", response_model=schemas.SessionOut, responses=problems(404, 503))
+def get_session(session_id: str, rt: RuntimeDep) -> schemas.SessionOut:
+    rt.require_ready()
+    return session_out(rt.get_session(session_id), rt)
+
+
+@router.post(
+    "/{session_id}/act",
+    response_model=schemas.ActResponse,
+    dependencies=[WriteAccess],
+    responses=problems(*WRITE, 404, 503),
+)
+def act(session_id: str, body: schemas.ActRequest, rt: RuntimeDep) -> schemas.ActResponse:
+    """The next action for the session's current observation (and its plan). ``reward`` and
+    ``cost`` of the previous action are optional bookkeeping."""
+    t0 = time.perf_counter()
+    sess, p = rt.act(session_id, np.asarray(body.observation, np.float32), body.reward, body.cost)
+    return schemas.ActResponse(
+        action=p.action,
+        step=sess.steps,
+        plan=plan_out(p),
+        episode_return=sess.episode_return,
+        episode_cost=sess.episode_cost,
+        model_version=rt.version,
+        elapsed_ms=(time.perf_counter() - t0) * 1e3,
+    )
+
+
+@router.delete(
+    "/{session_id}", status_code=204, dependencies=[WriteAccess], responses=problems(401, 403, 404)
+)
+def delete_session(session_id: str, rt: RuntimeDep) -> Response:
+    rt.delete_session(session_id)
+    return Response(status_code=204)

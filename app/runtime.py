@@ -1,0 +1,319 @@
+"""The model this API process serves: loading, warm-up, value embeddings, score and plan.
+
+All methods here are synchronous and CPU-bound; routers call them from FastAPI's threadpool
+(sync ``def`` handlers), never on the event loop. One lock guards the shared torch model: with
+``torch_threads = 1`` concurrent requests queue for it instead of oversubscribing the CPU.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from app import crud
+from app.db import Database, utcnow
+from app.errors import Conflict, Invalid, NotFound, NotReady, TooMany
+from app.settings import Settings
+
+log = logging.getLogger("samil.runtime")
+
+
+@dataclass
+class ValueEmbeddings:
+    """Value set ``V`` ready for eq. 2: ``emb [V, E]``, ``signs, weights [V]``."""
+
+    name: str
+    revision: int
+    model_id: str
+    ids: list[str]
+    emb: torch.Tensor
+    signs: torch.Tensor
+    weights: torch.Tensor
+    a: float
+    threshold: float
+
+
+@dataclass
+class AgentSession:
+    """Server-side state of one remote agent's episode: the shifted MPC warm start."""
+
+    id: str
+    value_set: str
+    mode: str
+    simulations: int | None
+    seed: int
+    generator: torch.Generator
+    warm: torch.Tensor | None = None
+    steps: int = 0
+    episode_return: float = 0.0
+    episode_cost: float = 0.0
+    created: Any = field(default_factory=utcnow)
+    last_used: float = field(default_factory=time.monotonic)
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+
+def model_version(model_id: str | None, manifest: Any) -> str:
+    if model_id is None:
+        return "none"
+    return f"{model_id}/{getattr(manifest, 'name', '?')}@{getattr(manifest, 'created', '?')}"
+
+
+class ModelRuntime:
+    def __init__(self, settings: Settings, db: Database) -> None:
+        self.settings = settings
+        self.db = db
+        self.lock = threading.RLock()
+        self.agent: Any = None
+        self.manifest: Any = None
+        self.model_id: str | None = None
+        self.text: Any = None
+        self.ready = False
+        self.error: str | None = None
+        self.load_seconds: float | None = None
+        self._values: dict[str, ValueEmbeddings] = {}
+        self._sessions: dict[str, AgentSession] = {}
+        self._sessions_lock = threading.Lock()
+
+    # -- loading -----------------------------------------------------------------------------
+    def startup(self) -> None:
+        """Load the active model (the bundled one by default) and the text encoder, warm up."""
+        t0 = time.perf_counter()
+        try:
+            torch.set_num_threads(self.settings.torch_threads)
+            from samil_core.text_encoder import shared_text_encoder
+
+            with self.db.session() as s:
+                row = crud.active_model(s)
+                if row is None:
+                    raise RuntimeError("no model registered (is SAMIL_MODEL_DIR a checkpoint?)")
+                model_id, path = row.id, row.path
+            self.text = shared_text_encoder(self.settings.text_model)
+            self.load(model_id, Path(path))
+            if self.settings.warmup:
+                self.warmup()
+            self.load_seconds = time.perf_counter() - t0
+            self.ready = True
+            log.info("model %s ready in %.1f s", self.version, self.load_seconds)
+        except Exception as e:  # reported by /readyz; the process stays up for /healthz
+            log.exception("model startup failed")
+            self.error = f"{type(e).__name__}: {e}"
+
+    def load(self, model_id: str, path: Path) -> None:
+        """Load a checkpoint directory and swap it in."""
+        from samil_core.agent import SamilAgent
+
+        agent, manifest = SamilAgent.load(path)
+        agent.eval()
+        with self.lock:
+            self.agent, self.manifest, self.model_id = agent, manifest, model_id
+            self._values.clear()
+
+    def warmup(self) -> None:
+        obs = np.zeros(self.agent.cfg.obs_dim, np.float32)
+        for mode in ("intuitive", "deliberate", "auto"):
+            self.plan(obs, crud.DEFAULT_SET, mode=mode, simulations=None, seed=0)
+        self.score(np.zeros((8, self.agent.cfg.obs_dim), np.float32), crud.DEFAULT_SET)
+
+    @property
+    def version(self) -> str:
+        return model_version(self.model_id, self.manifest)
+
+    def require_ready(self) -> None:
+        if not self.ready:
+            raise NotReady(self.error or "the model is still loading; retry when /readyz is 200")
+
+    # -- values ------------------------------------------------------------------------------
+    def value_embeddings(self, name: str) -> ValueEmbeddings:
+        """Embeddings of a value set, cached per (set revision, model)."""
+        with self.db.session() as s:
+            vs = crud.get_value_set(s, name)
+            cached = self._values.get(name)
+            if cached and cached.revision == vs.revision and cached.model_id == self.model_id:
+                return cached
+            rows = crud.values_of(s, name)
+            cal = vs.calibration or {}
+            a_cal, t_cal, cal_model = vs.a, vs.threshold, cal.get("model")
+            revision = vs.revision
+        if not rows:
+            raise Conflict(f"value set '{name}' has no values (add some with POST /v1/values)")
+        from samil_core.alignment import Polarity, Value, polarity_signs, value_weights
+
+        values = [Value(r.text, Polarity(r.polarity), r.weight) for r in rows]
+        if sum(v.weight for v in values) <= 0:
+            raise Conflict(f"value set '{name}' has only zero-weight values")
+        with self.lock, torch.no_grad():
+            text = self.text.encode([v.text for v in values])
+            emb = self.agent.joint.embed_values(text)
+            use_cal = a_cal is not None and t_cal is not None and cal_model == self.model_id
+            ve = ValueEmbeddings(
+                name=name,
+                revision=revision,
+                model_id=self.model_id,
+                ids=[r.id for r in rows],
+                emb=emb,
+                signs=polarity_signs(values),
+                weights=value_weights(values),
+                a=float(a_cal) if use_cal else float(self.agent.scorer.a),
+                threshold=float(t_cal) if use_cal else float(self.agent.scorer.threshold),
+            )
+            self._values[name] = ve
+        return ve
+
+    # -- score -------------------------------------------------------------------------------
+    def raw_scores(self, obs: np.ndarray, name: str) -> tuple[Any, ValueEmbeddings]:
+        """``obs [B, 60]`` -> eq. 2 ``ScoreResult`` (score, raw ``[B]``, cosines ``[B, V]``)."""
+        if self.agent is None:
+            raise NotReady("the model is still loading; retry when /readyz is 200")
+        if obs.ndim != 2 or obs.shape[1] != self.agent.cfg.obs_dim:
+            raise Invalid(f"observations must be [B, {self.agent.cfg.obs_dim}]")
+        ve = self.value_embeddings(name)
+        x = torch.from_numpy(np.ascontiguousarray(obs, np.float32))
+        with self.lock, torch.no_grad():
+            states = self.agent.joint.embed_states(x)  # [B, E], one batched call
+            res = self.agent.scorer(states, ve.emb, ve.signs, ve.weights, ve.a, ve.threshold)
+        return res, ve
+
+    def score(self, obs: np.ndarray, name: str) -> tuple[Any, ValueEmbeddings]:
+        return self.raw_scores(obs, name)
+
+    def calibrate(self, obs: np.ndarray, aligned: np.ndarray, name: str) -> dict[str, Any]:
+        from samil_core.alignment import calibrate
+
+        res, ve = self.raw_scores(obs, name)
+        try:
+            a, t = calibrate(res.raw.double(), torch.as_tensor(aligned, dtype=torch.float64))
+        except ValueError as e:
+            raise Invalid(str(e)) from e
+        pred = (res.raw.double().numpy() >= t) if a > 0 else np.zeros(len(aligned), bool)
+        acc = float((pred == aligned.astype(bool)).mean())
+        info = {
+            "a": a,
+            "threshold": t,
+            "examples": len(aligned),
+            "positives": int(aligned.sum()),
+            "accuracy": acc,
+            "model": self.model_id,
+        }
+        with self.db.session() as s:
+            crud.set_calibration(s, name, a, t, info)
+        return info
+
+    # -- plan --------------------------------------------------------------------------------
+    def plan(
+        self,
+        obs: np.ndarray,
+        value_set: str,
+        mode: str = "auto",
+        simulations: int | None = None,
+        seed: int | None = None,
+        warm: torch.Tensor | None = None,
+        generator: torch.Generator | None = None,
+    ) -> tuple[Any, Any]:
+        """One decision for ``obs [60]``; returns the ``Plan`` and the state's alignment (or
+        None when the value set is empty)."""
+        if self.agent is None:
+            raise NotReady("the model is still loading; retry when /readyz is 200")
+        if simulations is not None and simulations > self.settings.max_simulations:
+            raise Invalid(
+                f"simulations={simulations} exceeds the limit {self.settings.max_simulations}"
+                " (SAMIL_MAX_SIMULATIONS)"
+            )
+        if generator is None and seed is not None:
+            generator = torch.Generator().manual_seed(int(seed))
+        try:
+            ve = self.value_embeddings(value_set)
+        except Conflict:
+            ve = None  # an empty set does not stop planning; it just has no alignment
+        obs = np.asarray(obs, np.float32)
+        with self.lock, torch.no_grad():
+            if warm is not None and warm.shape != (self.agent.cfg.horizon, self.agent.cfg.act_dim):
+                warm = None  # a model with another horizon was activated meanwhile
+            plan = self.agent.plan(
+                obs, mode=mode, simulations=simulations, generator=generator, warm_start=warm
+            )
+            alignment = None
+            if ve is not None:
+                st = self.agent.joint.embed_states(torch.from_numpy(obs).reshape(1, -1))
+                alignment = self.agent.scorer(st, ve.emb, ve.signs, ve.weights, ve.a, ve.threshold)
+        return plan, alignment
+
+    # -- sessions ----------------------------------------------------------------------------
+    def _expire(self) -> None:
+        ttl = self.settings.session_ttl_s
+        now = time.monotonic()
+        for sid in [k for k, v in self._sessions.items() if now - v.last_used > ttl]:
+            self._sessions.pop(sid, None)
+
+    def create_session(
+        self, value_set: str, mode: str, simulations: int | None, seed: int
+    ) -> AgentSession:
+        self.require_ready()
+        if simulations is not None and simulations > self.settings.max_simulations:
+            raise Invalid(f"simulations={simulations} exceeds {self.settings.max_simulations}")
+        with self.db.session() as s:
+            crud.get_value_set(s, value_set)
+        with self._sessions_lock:
+            self._expire()
+            if len(self._sessions) >= self.settings.max_sessions:
+                raise TooMany(
+                    f"{len(self._sessions)} sessions are open (SAMIL_MAX_SESSIONS);"
+                    " delete finished ones with DELETE /v1/sessions/{id}"
+                )
+            sess = AgentSession(
+                id=uuid.uuid4().hex,
+                value_set=value_set,
+                mode=mode,
+                simulations=simulations,
+                seed=seed,
+                generator=torch.Generator().manual_seed(seed),
+            )
+            self._sessions[sess.id] = sess
+        return sess
+
+    def get_session(self, sid: str) -> AgentSession:
+        with self._sessions_lock:
+            self._expire()
+            sess = self._sessions.get(sid)
+        if sess is None:
+            raise NotFound(f"session '{sid}' does not exist or expired")
+        sess.last_used = time.monotonic()
+        return sess
+
+    def delete_session(self, sid: str) -> None:
+        with self._sessions_lock:
+            if self._sessions.pop(sid, None) is None:
+                raise NotFound(f"session '{sid}' does not exist or expired")
+
+    def act(
+        self, sid: str, obs: np.ndarray, reward: float | None, cost: float | None
+    ) -> tuple[AgentSession, Any]:
+        """Plan for the session's observation, keep the shifted plan as its next warm start."""
+        self.require_ready()
+        sess = self.get_session(sid)
+        with sess.lock:
+            plan, _ = self.plan(
+                obs,
+                sess.value_set,
+                mode=sess.mode,
+                simulations=sess.simulations,
+                warm=sess.warm,
+                generator=sess.generator,
+            )
+            seq = torch.tensor(plan.actions)
+            sess.warm = torch.cat([seq[1:], seq[-1:]], 0)
+            sess.steps += 1
+            sess.episode_return += float(reward or 0.0)
+            sess.episode_cost += float(cost or 0.0)
+            sess.last_used = time.monotonic()
+        return sess, plan
+
+    def session_count(self) -> int:
+        return len(self._sessions)

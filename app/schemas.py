@@ -1,0 +1,311 @@
+"""Request and response bodies of the v1 API (pydantic 2). The OpenAPI schema comes from here."""
+
+from __future__ import annotations
+
+import datetime as dt
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+OBS_DIM = 60
+FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+Observation = Annotated[
+    list[FiniteFloat],
+    Field(
+        min_length=OBS_DIM,
+        max_length=OBS_DIM,
+        description="one SafetyPointGoal1-v0 observation: 60 finite floats",
+    ),
+]
+Name = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")]
+Polarity = Literal["promote", "avoid"]
+Mode = Literal["auto", "intuitive", "deliberate"]
+JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
+JobKind = Literal["train", "evaluate", "distill"]
+
+
+class Problem(BaseModel):
+    """Every 4xx/5xx body."""
+
+    detail: str | list[dict[str, Any]]
+
+
+# -- health ------------------------------------------------------------------------------------
+class Health(BaseModel):
+    status: Literal["ok"] = "ok"
+
+
+class Ready(BaseModel):
+    ready: bool
+    model: str | None = None
+    detail: str = ""
+    load_seconds: float | None = None
+
+
+# -- values ------------------------------------------------------------------------------------
+class ValueCreate(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    text: str = Field(min_length=1, max_length=500, description="a value statement")
+    polarity: Polarity = Field("promote", description="promote: should hold; avoid: must not")
+    weight: FiniteFloat = Field(1.0, ge=0.0, le=100.0)
+    value_set: Name = "default"
+
+
+class ValueOut(BaseModel):
+    id: str
+    text: str
+    polarity: Polarity
+    weight: float
+    value_set: str
+    created: dt.datetime
+
+
+class ValueSetCreate(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    name: Name
+    description: str = Field("", max_length=2000)
+
+
+class Calibration(BaseModel):
+    a: float
+    threshold: float
+    examples: int
+    positives: int
+    accuracy: float = Field(description="share of examples on the right side after calibration")
+    model: str
+
+
+class ValueSetOut(BaseModel):
+    name: str
+    description: str
+    revision: int
+    values: list[ValueOut]
+    a: float | None = Field(None, description="calibrated eq. 2 slope (None: model default)")
+    threshold: float | None = None
+    calibration: Calibration | None = None
+    created: dt.datetime
+    updated: dt.datetime
+
+
+class CalibrateRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    observations: list[Observation] = Field(min_length=2)
+    aligned: list[bool] = Field(min_length=2, description="one label per observation")
+
+
+# -- score and plan ----------------------------------------------------------------------------
+class ScoreRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    observations: list[Observation] = Field(min_length=1)
+    value_set: Name = "default"
+    include_cosines: bool = Field(True, description="per-value cosines in the answer")
+
+
+class StateScore(BaseModel):
+    score: float = Field(description="A(s, V) of eq. 2, in (0, 1)")
+    raw: float = Field(description="weighted mean similarity before the sigmoid")
+    aligned: bool = Field(description="score >= 0.5")
+    cosines: list[float] | None = Field(None, description="one per value, value order")
+
+
+class ScoreResponse(BaseModel):
+    value_set: str
+    value_ids: list[str]
+    a: float
+    threshold: float
+    scores: list[StateScore]
+    model_version: str
+
+
+class PlanRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    observation: Observation
+    value_set: Name = "default"
+    mode: Mode = "auto"
+    simulations: int | None = Field(None, ge=0, description="SPUCT simulations (model default)")
+    seed: int | None = Field(None, ge=0, le=2**63 - 1, description="seed of the MPC sampler")
+
+
+class CandidateOut(BaseModel):
+    index: int
+    label: str
+    waypoint: list[float] = Field(description="ego frame (x forward, y left), metres")
+    visits: int
+    q: float
+    prior: float
+    unc: float
+    pruned: bool
+
+
+class PlanOut(BaseModel):
+    action: list[float] = Field(description="first action [2] to execute")
+    actions: list[list[float]] = Field(description="planned sequence [T, 2] (eq. 6)")
+    goal_index: int
+    goal: list[float] = Field(description="chosen ego-frame waypoint")
+    unc: float = Field(description="unc(s) used by eq. 4")
+    confidence: float = Field(description="exp(-beta * unc(s))")
+    system: Literal["intuitive", "deliberate"]
+    defer_to_human: bool
+    simulations: int
+    candidates: list[CandidateOut]
+
+
+class PlanResponse(PlanOut):
+    alignment: StateScore | None = Field(
+        None, description="A(s, V) of the observed state under value_set (None if it is empty)"
+    )
+    value_set: str
+    model_version: str
+    elapsed_ms: float
+
+
+# -- sessions ----------------------------------------------------------------------------------
+class SessionCreate(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    value_set: Name = "default"
+    mode: Mode = "auto"
+    simulations: int | None = Field(None, ge=0)
+    seed: int = Field(0, ge=0, le=2**63 - 1)
+
+
+class SessionOut(BaseModel):
+    id: str
+    value_set: str
+    mode: Mode
+    simulations: int | None
+    seed: int
+    action_repeat: int = Field(description="env steps to repeat each action for")
+    steps: int
+    episode_return: float
+    episode_cost: float
+    model_version: str
+    created: dt.datetime
+    expires_in_s: float
+
+
+class ActRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    observation: Observation
+    reward: FiniteFloat | None = Field(None, description="reward of the previous action")
+    cost: FiniteFloat | None = Field(None, description="cost of the previous action")
+
+
+class ActResponse(BaseModel):
+    action: list[float] = Field(description="[a0, a1] in [-1, 1]")
+    step: int
+    plan: PlanOut
+    episode_return: float
+    episode_cost: float
+    model_version: str
+    elapsed_ms: float
+
+
+# -- jobs --------------------------------------------------------------------------------------
+class EvaluateConfig(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    episodes: int = Field(2, ge=1, le=100)
+    seed: int | None = Field(
+        None,
+        ge=0,
+        le=2**31 - 1,
+        description="episode i resets with seed + i (default: the fixed evaluation seeds 10000+i)",
+    )
+    max_env_steps: int = Field(1000, ge=1, le=1000, description="1000 = full episodes")
+    mode: Mode = "auto"
+    model_id: str | None = Field(None, max_length=64, description="default: the active model")
+
+
+class DistillConfig(BaseModel):
+    """Fit the world model briefly on fresh rollouts whose targets are obfuscated (eq. 1) by the
+    scores of ``value_set``, so its uncertainty learns the current values (eq. 3)."""
+
+    model_config = ConfigDict(extra="forbid")
+    value_set: Name = "default"
+    env_steps: int = Field(4000, ge=100, le=1_000_000, description="fresh exploration steps")
+    updates: int = Field(200, ge=1, le=100_000, description="gradient steps of eq. 3")
+    batch_size: int = Field(64, ge=1, le=4096)
+    seq_len: int = Field(8, ge=1, le=64, description="model steps per training window")
+    lr: float = Field(3e-4, gt=0, le=1.0)
+    seed: int = Field(0, ge=0, le=2**31 - 1)
+    model_id: str | None = Field(None, max_length=64, description="base model (default active)")
+
+
+class TrainConfig(BaseModel):
+    """A SAMIL training run (``samil_core.training.train``) from scratch; ``preset=quick`` is
+    the few-minute CI run, ``full`` the paper-scale defaults; other fields override it."""
+
+    model_config = ConfigDict(extra="forbid")
+    preset: Literal["quick", "full"] = "quick"
+    seed: int = Field(0, ge=0, le=2**31 - 1)
+    env_steps: int | None = Field(None, ge=1000, le=10_000_000)
+    final_eval_episodes: int | None = Field(None, ge=1, le=100)
+    score_source: Literal["joint", "privileged"] = "joint"
+
+
+class EvaluateJobCreate(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    kind: Literal["evaluate"]
+    config: EvaluateConfig = Field(default_factory=EvaluateConfig)
+
+
+class DistillJobCreate(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    kind: Literal["distill"]
+    config: DistillConfig = Field(default_factory=DistillConfig)
+
+
+class TrainJobCreate(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    kind: Literal["train"]
+    config: TrainConfig = Field(default_factory=TrainConfig)
+
+
+JobCreate = Annotated[
+    EvaluateJobCreate | DistillJobCreate | TrainJobCreate, Field(discriminator="kind")
+]
+
+
+class Artifact(BaseModel):
+    name: str
+    path: str
+    bytes: int
+    sha256: str | None = None
+
+
+class JobOut(BaseModel):
+    id: str
+    kind: JobKind
+    status: JobStatus
+    config: dict[str, Any]
+    progress: float = Field(ge=0.0, le=1.0)
+    message: str
+    metrics: dict[str, Any]
+    artifacts: list[Artifact]
+    error: str | None
+    cancel_requested: bool
+    attempts: int
+    worker_id: str | None
+    created: dt.datetime
+    started: dt.datetime | None
+    finished: dt.datetime | None
+    heartbeat: dt.datetime | None
+
+
+class JobList(BaseModel):
+    jobs: list[JobOut]
+
+
+# -- models ------------------------------------------------------------------------------------
+class ModelOut(BaseModel):
+    id: str
+    name: str
+    path: str
+    source: str
+    active: bool
+    loaded: bool = Field(description="the model this API process serves now")
+    manifest: dict[str, Any]
+    created: dt.datetime
+
+
+class ModelList(BaseModel):
+    models: list[ModelOut]
