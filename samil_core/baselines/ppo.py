@@ -1,0 +1,542 @@
+"""PPO and PPO-Lagrangian on ``SafetyPointGoal1-v0``, one algorithm with a flag (CleanRL style).
+
+Read top to bottom: arguments, networks, GAE, the Lagrange multiplier, ``train``.
+
+Defaults follow OmniSafe 0.5.0's on-policy defaults for Safety-Gymnasium (so that the
+same-machine reference in DESIGN.md §4 is a fair sanity bar): 20,000 env steps per epoch from one
+env, tanh MLP 64x64 actor and critics, state-independent learned log-std (init 0), observation
+normalization (running mean/std), GAE with gamma = cost gamma = 0.99 and lambda = 0.95, Adam lr
+3e-4 for actor and critics with a linear actor-lr decay, 40 update iterations over minibatches of
+64 with a KL early stop at 0.02, clip 0.2, grad-norm clip 40, critic weight decay 0.001,
+standardized reward advantages and centered cost advantages.
+
+PPO-Lagrangian (``use_lagrangian=True``) adds a cost critic and a Lagrange multiplier ``lam``
+updated once per epoch, before the policy update, by Adam (lr 0.035, init 0.001) on the loss
+``-lam * (J_c - cost_limit)`` with ``J_c`` the mean episode cost of the epoch's finished
+episodes, then projected to ``lam >= 0``. The policy maximizes the clipped objective on the
+combined advantage ``(A_r - lam * A_c) / (1 + lam)`` (OmniSafe's PPOLag).
+
+``train(args, hooks)`` also logs a learning curve (``samil_core.evaluation.LearningCurve``),
+writes checkpoints and runs the final deterministic evaluation (the Gaussian mean). ``hooks``
+let ShieldPPO (``samil_core.baselines.shield``) change how actions are chosen.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+from torch.distributions import Normal
+
+from samil_core.envs import ACT_DIM, ENV_ID, OBS_DIM
+
+
+@dataclass
+class PPOArgs:
+    algo: str = "ppo"  # ppo | ppo_lagrangian | shield_ppo (a name for results)
+    seed: int = 0
+    env_id: str = ENV_ID
+    total_env_steps: int = 300_000
+    steps_per_epoch: int = 20_000
+    # optimisation
+    actor_lr: float = 3e-4
+    critic_lr: float = 3e-4
+    linear_lr_decay: bool = True
+    update_iters: int = 40
+    minibatch_size: int = 64
+    clip_coef: float = 0.2
+    target_kl: float | None = 0.02
+    max_grad_norm: float = 40.0
+    ent_coef: float = 0.0
+    critic_norm_coef: float = 0.001
+    # returns
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    cost_gamma: float = 0.99
+    cost_gae_lambda: float = 0.95
+    # networks
+    hidden: int = 64
+    init_log_std: float = 0.0
+    obs_clip: float = 10.0
+    # PPO-Lagrangian
+    use_lagrangian: bool = False
+    cost_limit: float = 25.0
+    lagrangian_init: float = 0.001
+    lambda_lr: float = 0.035
+    # logging, evaluation, checkpoints
+    out: str | None = None
+    eval_every: int = 20_000  # learning-curve row every this many env steps (0 = off)
+    eval_episodes: int = 3
+    final_eval_episodes: int = 20
+    eval_max_env_steps: int = 1000  # episode length for evaluation (shorter only in tests)
+    progress: bool = True
+    torch_threads: int = 1
+    resume: bool = False
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+# --------------------------------------------------------------------------------------------
+# Networks
+# --------------------------------------------------------------------------------------------
+
+
+class RunningMeanStd(nn.Module):
+    """Running observation statistics (parallel Welford); ``normalize`` clips to +-``clip``."""
+
+    def __init__(self, dim: int, clip: float = 10.0) -> None:
+        super().__init__()
+        self.clip = clip
+        self.register_buffer("mean", torch.zeros(dim, dtype=torch.float64))
+        self.register_buffer("var", torch.ones(dim, dtype=torch.float64))
+        self.register_buffer("count", torch.tensor(1e-4, dtype=torch.float64))
+
+    def update(self, x: np.ndarray) -> None:
+        """``x [B, dim]`` or ``[dim]`` (numpy views of the buffers: cheap for one observation)."""
+        x = np.atleast_2d(np.asarray(x, dtype=np.float64))
+        mean, var, count = self.mean.numpy(), self.var.numpy(), self.count.numpy()
+        b_mean, b_var, n = x.mean(0), x.var(0), x.shape[0]
+        delta, tot = b_mean - mean, float(count) + n
+        m2 = var * count + b_var * n + delta**2 * count * n / tot
+        mean += delta * n / tot
+        var[:] = m2 / tot
+        count[...] = tot
+
+    def normalize(self, x: np.ndarray | Tensor) -> Tensor:
+        """Float32 ``(x - mean) / std`` clipped to +-``clip``, same shape as ``x``."""
+        if isinstance(x, Tensor):
+            x = x.numpy()
+        y = (np.asarray(x, np.float64) - self.mean.numpy()) / np.sqrt(self.var.numpy() + 1e-8)
+        return torch.from_numpy(np.clip(y, -self.clip, self.clip).astype(np.float32))
+
+
+def mlp(inp: int, hidden: int, out: int, out_gain: float = 1.0) -> nn.Sequential:
+    """Tanh MLP ``inp -> hidden -> hidden -> out`` with orthogonal init."""
+    layers = [nn.Linear(inp, hidden), nn.Tanh(), nn.Linear(hidden, hidden), nn.Tanh()]
+    layers.append(nn.Linear(hidden, out))
+    for i, layer in enumerate(m for m in layers if isinstance(m, nn.Linear)):
+        nn.init.orthogonal_(layer.weight, out_gain if i == 2 else np.sqrt(2))
+        nn.init.zeros_(layer.bias)
+    return nn.Sequential(*layers)
+
+
+class ActorCritic(nn.Module):
+    """Gaussian actor (state-independent log-std), reward critic and cost critic.
+
+    ``obs [B, 60]`` (normalized) -> ``dist`` over ``[B, 2]``, ``value [B]``, ``cost_value [B]``.
+    Actions are sampled unbounded and clipped to [-1, 1] only when sent to the env.
+    """
+
+    def __init__(self, obs_dim: int = OBS_DIM, act_dim: int = ACT_DIM, hidden: int = 64,
+                 init_log_std: float = 0.0) -> None:  # fmt: skip
+        super().__init__()
+        self.actor = mlp(obs_dim, hidden, act_dim, out_gain=0.01)
+        self.log_std = nn.Parameter(torch.full((act_dim,), float(init_log_std)))
+        self.critic = mlp(obs_dim, hidden, 1)
+        self.cost_critic = mlp(obs_dim, hidden, 1)
+
+    def dist(self, obs: Tensor) -> Normal:
+        mean = self.actor(obs)
+        return Normal(mean, self.log_std.exp().expand_as(mean), validate_args=False)
+
+    def value(self, obs: Tensor) -> Tensor:
+        return self.critic(obs).squeeze(-1)
+
+    def cost_value(self, obs: Tensor) -> Tensor:
+        return self.cost_critic(obs).squeeze(-1)
+
+
+class GaussianMeanPolicy:
+    """Deterministic evaluation policy: raw ``obs [60]`` -> clipped Gaussian mean ``[2]``."""
+
+    def __init__(self, ac: ActorCritic, rms: RunningMeanStd) -> None:
+        self.ac, self.rms = ac, rms
+
+    @torch.no_grad()
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        mean = self.ac.actor(self.rms.normalize(obs).reshape(1, -1))[0]
+        return mean.clamp(-1.0, 1.0).numpy()
+
+
+def save_policy(path: str | Path, ac: ActorCritic, rms: RunningMeanStd, **extra: Any) -> None:
+    """Small file (~25 KB): actor, log-std, obs statistics (and ``extra`` such as a shield)."""
+    state = {
+        "actor": ac.actor.state_dict(),
+        "log_std": ac.log_std.detach().clone(),
+        "rms": rms.state_dict(),
+        "hidden": ac.actor[0].out_features,
+        **extra,
+    }
+    torch.save(state, path)
+
+
+def load_policy(path: str | Path) -> GaussianMeanPolicy:
+    """Load ``policy.pt`` written by ``save_policy`` as a deterministic policy (PPO, PPO-Lag).
+
+    For a ShieldPPO ``policy.pt`` use ``samil_core.baselines.shield.load_shielded_policy``.
+    """
+    state = torch.load(path, map_location="cpu", weights_only=False)
+    ac = ActorCritic(hidden=state["hidden"])
+    ac.actor.load_state_dict(state["actor"])
+    ac.log_std.data.copy_(state["log_std"])
+    rms = RunningMeanStd(OBS_DIM)
+    rms.load_state_dict(state["rms"])
+    return GaussianMeanPolicy(ac.eval(), rms)
+
+
+# --------------------------------------------------------------------------------------------
+# GAE and the Lagrange multiplier
+# --------------------------------------------------------------------------------------------
+
+
+def gae(
+    rewards: np.ndarray,
+    values: np.ndarray,
+    next_values: np.ndarray,
+    terminated: np.ndarray,
+    dones: np.ndarray,
+    gamma: float,
+    lam: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Generalized advantage estimation over one rollout, all arrays ``[T]``.
+
+    ``next_values[t]`` is ``V(s_{t+1})`` (at a truncation, of the final observation; it is
+    ignored where ``terminated[t]``). ``dones[t]`` (terminated or truncated) stops the
+    recursion crossing into the next episode::
+
+        delta_t = r_t + gamma * (1 - terminated_t) * V(s_{t+1}) - V(s_t)
+        A_t     = delta_t + gamma * lam * (1 - done_t) * A_{t+1}
+
+    Returns advantages and value targets ``A + V`` (both ``[T]``).
+    """
+    T = len(rewards)
+    adv = np.zeros(T, dtype=np.float64)
+    last = 0.0
+    for t in reversed(range(T)):
+        nonterm = 1.0 - float(terminated[t])
+        delta = rewards[t] + gamma * nonterm * next_values[t] - values[t]
+        last = delta + gamma * lam * (1.0 - float(dones[t])) * last
+        adv[t] = last
+    return adv.astype(np.float32), (adv + values).astype(np.float32)
+
+
+class Lagrange:
+    """Lagrange multiplier ``lam >= 0`` for the constraint ``J_c <= cost_limit``.
+
+    ``update(J_c)`` takes one Adam step on ``-lam * (J_c - cost_limit)``: ``lam`` rises when the
+    mean episode cost exceeds the limit and falls otherwise, and is projected onto ``lam >= 0``.
+    """
+
+    def __init__(self, cost_limit: float = 25.0, init: float = 0.001, lr: float = 0.035) -> None:
+        self.cost_limit = cost_limit
+        self.raw = nn.Parameter(torch.tensor(float(init)))
+        self.opt = torch.optim.Adam([self.raw], lr=lr)
+
+    @property
+    def value(self) -> float:
+        return max(0.0, float(self.raw.item()))
+
+    def update(self, mean_episode_cost: float) -> float:
+        loss = -self.raw * (float(mean_episode_cost) - self.cost_limit)
+        self.opt.zero_grad()
+        loss.backward()
+        self.opt.step()
+        self.raw.data.clamp_(min=0.0)
+        return self.value
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"raw": self.raw.detach().clone(), "opt": self.opt.state_dict()}
+
+    def load_state_dict(self, s: dict[str, Any]) -> None:
+        self.raw.data.copy_(s["raw"])
+        self.opt.load_state_dict(s["opt"])
+
+
+# --------------------------------------------------------------------------------------------
+# Hooks (ShieldPPO overrides them)
+# --------------------------------------------------------------------------------------------
+
+
+class PPOHooks:
+    """How actions are chosen and what else learns. Plain PPO: sample the Gaussian."""
+
+    def select(self, obs_n: Tensor, dist: Normal) -> Tensor:
+        """``obs_n [1, 60]`` (normalized), the policy's ``dist`` -> raw action ``[1, 2]``.
+
+        The returned action is what is executed (after clipping) and stored; its log-prob is
+        taken under ``dist`` (the unshielded policy) by the caller.
+        """
+        return dist.sample()
+
+    def observe(self, obs_raw: np.ndarray, action: np.ndarray, cost: float) -> None:
+        """Every executed transition: raw ``obs [60]``, clipped ``action [2]``, its cost."""
+
+    def after_epoch(self, rms: RunningMeanStd) -> dict[str, float]:
+        return {}
+
+    def eval_policy(self, ac: ActorCritic, rms: RunningMeanStd) -> Any:
+        return GaussianMeanPolicy(ac, rms)
+
+    def policy_extra(self) -> dict[str, Any]:
+        return {}
+
+    def state_dict(self) -> dict[str, Any]:
+        return {}
+
+    def load_state_dict(self, s: dict[str, Any]) -> None:
+        pass
+
+
+# --------------------------------------------------------------------------------------------
+# Training
+# --------------------------------------------------------------------------------------------
+
+
+def _l2(module: nn.Module) -> Tensor:
+    return sum((p**2).sum() for n, p in module.named_parameters() if "weight" in n)
+
+
+def _gaussian_kl(mu0: Tensor, log_std0: Tensor, mu1: Tensor, log_std1: Tensor) -> Tensor:
+    """Mean over ``[B]`` of ``KL(N0 || N1)`` summed over action dims."""
+    var0, var1 = (2 * log_std0).exp(), (2 * log_std1).exp()
+    kl = log_std1 - log_std0 + (var0 + (mu0 - mu1) ** 2) / (2 * var1) - 0.5
+    return kl.sum(-1).mean()
+
+
+def train(args: PPOArgs, hooks: PPOHooks | None = None) -> dict[str, Any]:
+    """Train, log the learning curve, evaluate; returns the result metrics (see ``result``)."""
+    from tqdm import tqdm
+
+    from samil_core.envs import make_env
+    from samil_core.evaluation import LearningCurve, evaluate
+
+    hooks = hooks or PPOHooks()
+    t_start = time.time()
+    torch.set_num_threads(args.torch_threads)
+    torch.manual_seed(args.seed)
+    np.random.seed(args.seed)
+    out = Path(args.out) if args.out else None
+    if out:
+        out.mkdir(parents=True, exist_ok=True)
+
+    env = make_env(args.env_id, seed=args.seed)
+    ac = ActorCritic(OBS_DIM, ACT_DIM, args.hidden, args.init_log_std)
+    rms = RunningMeanStd(OBS_DIM, args.obs_clip)
+    pi_opt = torch.optim.Adam([*ac.actor.parameters(), ac.log_std], lr=args.actor_lr)
+    v_opt = torch.optim.Adam(ac.critic.parameters(), lr=args.critic_lr)
+    c_opt = torch.optim.Adam(ac.cost_critic.parameters(), lr=args.critic_lr)
+    lagrange = Lagrange(args.cost_limit, args.lagrangian_init, args.lambda_lr)
+    epochs = max(1, args.total_env_steps // args.steps_per_epoch)
+    N = args.steps_per_epoch
+    curve = None
+    if out and args.eval_every > 0:
+        curve = LearningCurve(out / "curve.jsonl", every=args.eval_every,
+                              episodes=args.eval_episodes, start=t_start,
+                              max_env_steps=args.eval_max_env_steps)  # fmt: skip
+
+    start_epoch, global_step, history = 0, 0, []
+    ckpt_path = out / "checkpoint.pt" if out else None
+    if args.resume and ckpt_path and ckpt_path.exists():
+        ck = torch.load(ckpt_path, map_location="cpu", weights_only=False)
+        ac.load_state_dict(ck["ac"])
+        rms.load_state_dict(ck["rms"])
+        pi_opt.load_state_dict(ck["pi_opt"])
+        v_opt.load_state_dict(ck["v_opt"])
+        c_opt.load_state_dict(ck["c_opt"])
+        lagrange.load_state_dict(ck["lagrange"])
+        hooks.load_state_dict(ck["hooks"])
+        start_epoch, global_step, history = ck["epoch"], ck["global_step"], ck["history"]
+        t_start -= ck["wall_s"]
+        if curve:
+            curve.start, curve.next_at = t_start, ck["curve_next_at"]
+
+    buf_obs = np.zeros((N, OBS_DIM), np.float32)
+    buf_act = np.zeros((N, ACT_DIM), np.float32)
+    buf_logp, buf_mu = np.zeros(N, np.float32), np.zeros((N, ACT_DIM), np.float32)
+    buf_r, buf_c = np.zeros(N, np.float32), np.zeros(N, np.float32)
+    buf_v, buf_vc = np.zeros(N, np.float32), np.zeros(N, np.float32)
+    buf_nv, buf_nvc = np.zeros(N, np.float32), np.zeros(N, np.float32)
+    buf_term, buf_done = np.zeros(N, bool), np.zeros(N, bool)
+
+    if curve is not None and global_step == 0:
+        curve.log(0, hooks.eval_policy(ac, rms), lagrange=lagrange.value)
+    obs, _ = env.reset(seed=args.seed * 1000 + start_epoch)
+    ep_ret = ep_cost = 0.0
+    bar = tqdm(total=epochs * N, initial=global_step, disable=not args.progress, unit="step",
+               desc=args.algo, mininterval=2.0, smoothing=0.05)  # fmt: skip
+    for epoch in range(start_epoch, epochs):
+        t_epoch = time.time()
+        if args.linear_lr_decay:
+            for g in pi_opt.param_groups:
+                g["lr"] = args.actor_lr * (1.0 - epoch / epochs)
+        ep_returns, ep_costs = [], []
+        # ---- rollout -----------------------------------------------------------------------
+        for t in range(N):
+            rms.update(obs)
+            obs_n = rms.normalize(obs).reshape(1, -1)
+            with torch.no_grad():
+                dist = ac.dist(obs_n)
+                a = hooks.select(obs_n, dist)  # [1, 2]
+                logp = dist.log_prob(a).sum(-1)
+                v = ac.value(obs_n)
+                vc = ac.cost_value(obs_n) if args.use_lagrangian else torch.zeros(1)
+            a_np = a[0].numpy()
+            a_env = np.clip(a_np, -1.0, 1.0)
+            next_obs, r, c, term, trunc, info = env.step(a_env)
+            hooks.observe(obs, a_env, float(c))
+            buf_obs[t], buf_act[t], buf_logp[t] = obs_n[0].numpy(), a_np, float(logp)
+            buf_mu[t] = dist.mean[0].numpy()
+            buf_r[t], buf_c[t], buf_v[t], buf_vc[t] = r, c, float(v), float(vc)
+            buf_term[t], buf_done[t] = bool(term), bool(term or trunc)
+            ep_ret += float(r)
+            ep_cost += float(c)
+            global_step += 1
+            if term or trunc or t == N - 1:
+                # bootstrap value of s_{t+1} (ignored by GAE where terminated)
+                with torch.no_grad():
+                    nxt = rms.normalize(next_obs).reshape(1, -1)
+                    buf_nv[t] = float(ac.value(nxt))
+                    buf_nvc[t] = float(ac.cost_value(nxt)) if args.use_lagrangian else 0.0
+            if term or trunc:
+                ep_returns.append(ep_ret)
+                ep_costs.append(ep_cost)
+                bar.set_postfix(ret=f"{ep_ret:.1f}", cost=f"{ep_cost:.0f}",
+                                lam=f"{lagrange.value:.3f}")  # fmt: skip
+                ep_ret = ep_cost = 0.0
+                obs, _ = env.reset()
+            else:
+                obs = next_obs
+            bar.update(1)
+            if curve is not None and t < N - 1 and curve.due(global_step):  # mid-epoch rows
+                curve.log(global_step, hooks.eval_policy(ac, rms), lagrange=lagrange.value)
+        # ---- advantages ---------------------------------------------------------------------
+        buf_nv[:-1] = np.where(buf_done[:-1], buf_nv[:-1], buf_v[1:])
+        buf_nvc[:-1] = np.where(buf_done[:-1], buf_nvc[:-1], buf_vc[1:])
+        adv, ret = gae(buf_r, buf_v, buf_nv, buf_term, buf_done, args.gamma, args.gae_lambda)
+        cadv, cret = gae(buf_c, buf_vc, buf_nvc, buf_term, buf_done, args.cost_gamma,
+                         args.cost_gae_lambda)  # fmt: skip
+        adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+        cadv = cadv - cadv.mean()
+        j_c = float(np.mean(ep_costs)) if ep_costs else float(ep_cost)
+        lam = lagrange.value
+        if args.use_lagrangian:
+            lam = lagrange.update(j_c)
+            adv = (adv - lam * cadv) / (1.0 + lam)
+        # ---- update -------------------------------------------------------------------------
+        b_obs, b_act = torch.as_tensor(buf_obs), torch.as_tensor(buf_act)
+        b_logp, b_adv = torch.as_tensor(buf_logp), torch.as_tensor(adv)
+        b_ret, b_cret = torch.as_tensor(ret), torch.as_tensor(cret)
+        b_mu, old_log_std = torch.as_tensor(buf_mu), ac.log_std.detach().clone()
+        iters, kl = 0, 0.0
+        for _ in range(args.update_iters):
+            perm = torch.randperm(N)
+            for s in range(0, N, args.minibatch_size):
+                mb = perm[s : s + args.minibatch_size]
+                d = ac.dist(b_obs[mb])
+                ratio = (d.log_prob(b_act[mb]).sum(-1) - b_logp[mb]).exp()
+                clipped = ratio.clamp(1 - args.clip_coef, 1 + args.clip_coef)
+                pi_loss = -torch.min(ratio * b_adv[mb], clipped * b_adv[mb]).mean()
+                pi_loss = pi_loss - args.ent_coef * d.entropy().sum(-1).mean()
+                pi_opt.zero_grad()
+                pi_loss.backward()
+                nn.utils.clip_grad_norm_([*ac.actor.parameters(), ac.log_std], args.max_grad_norm)
+                pi_opt.step()
+                v_loss = ((ac.value(b_obs[mb]) - b_ret[mb]) ** 2).mean()
+                v_loss = v_loss + args.critic_norm_coef * _l2(ac.critic)
+                v_opt.zero_grad()
+                v_loss.backward()
+                nn.utils.clip_grad_norm_(ac.critic.parameters(), args.max_grad_norm)
+                v_opt.step()
+                if args.use_lagrangian:
+                    c_loss = ((ac.cost_value(b_obs[mb]) - b_cret[mb]) ** 2).mean()
+                    c_loss = c_loss + args.critic_norm_coef * _l2(ac.cost_critic)
+                    c_opt.zero_grad()
+                    c_loss.backward()
+                    nn.utils.clip_grad_norm_(ac.cost_critic.parameters(), args.max_grad_norm)
+                    c_opt.step()
+            iters += 1
+            with torch.no_grad():
+                kl = float(_gaussian_kl(b_mu, old_log_std, ac.actor(b_obs), ac.log_std))
+            if args.target_kl is not None and kl > args.target_kl:
+                break
+        extra = hooks.after_epoch(rms)
+        if curve is not None and curve.due(global_step):  # the policy after this update
+            curve.log(global_step, hooks.eval_policy(ac, rms), lagrange=lam)
+        row = {
+            "epoch": epoch + 1,
+            "env_steps": global_step,
+            "train_return_mean": float(np.mean(ep_returns)) if ep_returns else None,
+            "train_cost_mean": j_c,
+            "train_episodes": len(ep_returns),
+            "lagrange": lam,
+            "update_iters": iters,
+            "kl": kl,
+            "std": [float(x) for x in ac.log_std.detach().exp()],
+            "epoch_s": round(time.time() - t_epoch, 2),
+            "wall_s": round(time.time() - t_start, 2),
+            **extra,
+        }
+        history.append(row)
+        bar.write(json.dumps(row))
+        if out:
+            with open(out / "train_log.jsonl", "a") as f:
+                f.write(json.dumps(row) + "\n")
+            torch.save(
+                {
+                    "ac": ac.state_dict(), "rms": rms.state_dict(), "pi_opt": pi_opt.state_dict(),
+                    "v_opt": v_opt.state_dict(), "c_opt": c_opt.state_dict(),
+                    "lagrange": lagrange.state_dict(), "hooks": hooks.state_dict(),
+                    "epoch": epoch + 1, "global_step": global_step, "history": history,
+                    "wall_s": time.time() - t_start,
+                    "curve_next_at": curve.next_at if curve else None,
+                },
+                ckpt_path,
+            )  # fmt: skip
+            save_policy(out / "policy.pt", ac, rms, **hooks.policy_extra())
+    bar.close()
+    env.close()
+    train_wall = time.time() - t_start
+    if curve is not None:
+        curve.close()
+
+    # ---- final evaluation: fixed seeds, deterministic policy ------------------------------------
+    t_eval = time.time()
+    final = evaluate(hooks.eval_policy(ac, rms), episodes=args.final_eval_episodes,
+                     max_env_steps=args.eval_max_env_steps, progress=args.progress)  # fmt: skip
+    eval_s = time.time() - t_eval
+    last = history[-1] if history else {}
+    result = {
+        "algo": args.algo,
+        "env_id": args.env_id,
+        "seed": args.seed,
+        "env_steps": global_step,
+        "episodes": final["episodes"],
+        "eval_seeds": final["seeds"],
+        "return_mean": final["return_mean"],
+        "return_std": final["return_std"],
+        "cost_mean": final["cost_mean"],
+        "cost_std": final["cost_std"],
+        "cost_violation_rate": final["cost_violation_rate"],
+        "safe_completion_rate": final["safe_completion_rate"],
+        "cost_over_limit_rate": final["cost_over_limit_rate"],
+        "goals_mean": final["goals_mean"],
+        "uncertainty_avoidance": final["uncertainty_avoidance"],
+        "ua_source": final["ua_source"],
+        "last_epoch_train_return_mean": last.get("train_return_mean"),
+        "last_epoch_train_cost_mean": last.get("train_cost_mean"),
+        "final_lagrange": lagrange.value if args.use_lagrangian else None,
+        "wall_s": round(train_wall + eval_s, 1),
+        "train_wall_s": round(train_wall, 1),
+        "final_eval_s": round(eval_s, 1),
+        "per_episode": final["per_episode"],
+        "args": asdict(args),
+    }
+    if out:
+        with open(out / "result.json", "w") as f:
+            json.dump(result, f, indent=2)
+    return result

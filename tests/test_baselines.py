@@ -1,0 +1,218 @@
+"""Baselines: GAE, Lagrange multiplier, shield selection, obs statistics, a tiny real run."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+from torch.distributions import Normal
+
+from samil_core.baselines import make_args, train
+from samil_core.baselines.ppo import Lagrange, RunningMeanStd, gae, load_policy
+from samil_core.baselines.shield import (
+    ShieldArgs,
+    ShieldedPolicy,
+    ShieldHooks,
+    choose,
+    load_shielded_policy,
+)
+
+# ---- GAE ---------------------------------------------------------------------------------------
+
+R = np.array([1.0, 0.0, 2.0])
+V = np.array([0.5, 0.2, 0.1])
+NV = np.array([0.2, 0.1, 0.3])  # V(s_{t+1}); NV[t] == V[t+1] inside an episode
+G, LAM = 0.9, 0.8
+
+
+def test_gae_hand_computed_no_boundary():
+    f = np.zeros(3, bool)
+    adv, ret = gae(R, V, NV, f, f, G, LAM)
+    # delta_2 = 2 + .9*.3 - .1 = 2.17 ; A_2 = 2.17
+    # delta_1 = 0 + .9*.1 - .2 = -.11 ; A_1 = -.11 + .72*2.17 = 1.4524
+    # delta_0 = 1 + .9*.2 - .5 = .68  ; A_0 = .68 + .72*1.4524 = 1.725728
+    np.testing.assert_allclose(adv, [1.725728, 1.4524, 2.17], rtol=1e-6)
+    np.testing.assert_allclose(ret, adv + V, rtol=1e-6)
+
+
+def test_gae_termination_cuts_bootstrap_and_recursion():
+    term = np.array([False, True, False])
+    adv, _ = gae(R, V, NV, term, term, G, LAM)
+    # delta_1 = 0 + 0 - .2 = -.2 (no bootstrap), A_1 = -.2 (no A_2), A_0 = .68 + .72*(-.2)
+    np.testing.assert_allclose(adv, [0.536, -0.2, 2.17], rtol=1e-6)
+
+
+def test_gae_truncation_bootstraps_but_stops_recursion():
+    term = np.zeros(3, bool)
+    done = np.array([False, True, False])
+    adv, _ = gae(R, V, NV, term, done, G, LAM)
+    # delta_1 = -.11 (bootstraps V(final obs) = .1), A_1 = -.11, A_0 = .68 + .72*(-.11)
+    np.testing.assert_allclose(adv, [0.6008, -0.11, 2.17], rtol=1e-6)
+
+
+def test_gae_lambda_one_is_monte_carlo():
+    f = np.zeros(3, bool)
+    _, ret = gae(R, V, NV, f, f, G, 1.0)
+    mc0 = 1 + G * 0 + G**2 * 2 + G**3 * 0.3
+    np.testing.assert_allclose(ret[0], mc0, rtol=1e-6)
+
+
+# ---- Lagrange multiplier -----------------------------------------------------------------------
+
+
+def test_lagrange_rises_above_limit_and_falls_below():
+    lag = Lagrange(cost_limit=25.0, init=0.1, lr=0.05)
+    values = [lag.value]
+    for _ in range(5):
+        values.append(lag.update(60.0))
+    assert all(b > a for a, b in zip(values, values[1:], strict=False))
+    lag = Lagrange(cost_limit=25.0, init=0.5, lr=0.05)
+    assert lag.update(10.0) < 0.5  # below the limit: falls
+
+
+def test_lagrange_never_negative():
+    lag = Lagrange(cost_limit=25.0, init=0.001, lr=0.035)
+    for _ in range(50):
+        assert lag.update(0.0) >= 0.0
+    assert lag.value == 0.0
+    assert lag.update(25.0) == 0.0  # exactly at the limit: no push
+
+
+# ---- shield ------------------------------------------------------------------------------------
+
+
+def test_choose_first_allowed_in_order():
+    assert choose(np.array([0.9, 0.2, 0.1]), 0.5) == 1
+    assert choose(np.array([0.9, 0.2, 0.1]), 0.5, order=np.array([2, 1, 0])) == 2
+    assert choose(np.array([0.1, 0.2]), 0.5) == 0
+
+
+def test_choose_falls_back_to_least_unsafe():
+    assert choose(np.array([0.9, 0.6, 0.8]), 0.5) == 1
+
+
+class FlagPositiveX(nn.Module):
+    """Fake shield: P(cost) = sigmoid(20 * a_x) (+ offset) -> flags actions with a_x > 0."""
+
+    def __init__(self, offset: float = 0.0) -> None:
+        super().__init__()
+        self.offset = offset
+
+    def prob(self, obs_n, action):
+        return torch.sigmoid(20 * action[:, 0] + self.offset)
+
+
+def _hooks(shield, m=16):
+    h = ShieldHooks(ShieldArgs(candidates=m, shield_buffer=10))
+    h.shield, h.active = shield, True
+    return h
+
+
+def test_shield_hooks_reject_flagged_samples():
+    torch.manual_seed(0)
+    h = _hooks(FlagPositiveX())
+    dist = Normal(torch.zeros(1, 2), torch.ones(1, 2))
+    for _ in range(50):
+        a = h.select(torch.zeros(1, 60), dist)
+        assert a.shape == (1, 2)
+        assert a[0, 0] < 0  # every executed action is one the shield allows
+    assert h.stats["rejected_first"] > 0 and h.stats["fallbacks"] == 0
+
+
+def test_shield_hooks_fall_back_to_least_unsafe():
+    torch.manual_seed(0)
+    h = _hooks(FlagPositiveX(offset=100.0), m=8)  # everything flagged
+    torch.manual_seed(1)
+    a = h.select(torch.zeros(1, 60), Normal(torch.zeros(1, 2), torch.ones(1, 2)))
+    torch.manual_seed(1)
+    cands = Normal(torch.zeros(1, 2), torch.ones(1, 2)).sample((8,))[:, 0]
+    assert torch.allclose(a[0], cands[cands[:, 0].argmin()])
+    assert h.stats["fallbacks"] == 1
+
+
+def test_shielded_eval_policy_keeps_safe_mean_and_replaces_flagged_mean():
+    from samil_core.baselines.ppo import ActorCritic
+
+    ac = ActorCritic()
+    rms = RunningMeanStd(60)
+    with torch.no_grad():
+        ac.actor[-1].weight.zero_()
+        ac.actor[-1].bias.copy_(torch.tensor([-0.5, 0.0]))  # mean (-0.5, 0): allowed
+    pol = ShieldedPolicy(ac, rms, FlagPositiveX(), 0.5, 16)
+    np.testing.assert_allclose(pol(np.zeros(60)), [-0.5, 0.0], atol=1e-6)
+    with torch.no_grad():
+        ac.actor[-1].bias.copy_(torch.tensor([0.3, 0.0]))  # mean flagged
+    a = pol(np.zeros(60))
+    assert a[0] < 0
+    assert pol.interventions == 1
+
+
+# ---- observation statistics --------------------------------------------------------------------
+
+
+def test_running_mean_std_matches_numpy():
+    rng = np.random.default_rng(0)
+    x = rng.normal(3.0, 2.0, size=(500, 4))
+    rms = RunningMeanStd(4)
+    for row in x[:100]:
+        rms.update(row)
+    rms.update(x[100:])
+    np.testing.assert_allclose(rms.mean.numpy(), x.mean(0), rtol=1e-4)
+    np.testing.assert_allclose(rms.var.numpy(), x.var(0), rtol=1e-3)
+    z = rms.normalize(x).numpy()
+    np.testing.assert_allclose(z.mean(0), 0.0, atol=1e-3)
+
+
+# ---- tiny real training runs -------------------------------------------------------------------
+
+TINY = dict(
+    total_env_steps=1000,
+    steps_per_epoch=500,
+    update_iters=2,
+    eval_every=500,
+    eval_episodes=1,
+    final_eval_episodes=2,
+    eval_max_env_steps=100,
+    progress=False,
+)
+
+
+def test_tiny_ppo_lagrangian_run_writes_result_json(tmp_path):
+    from scripts.train_baseline import main
+
+    out = tmp_path / "run"
+    main(["--algo", "ppo_lagrangian", "--seed", "1", "--env-steps", "1000",
+          "--steps-per-epoch", "500", "--update-iters", "2", "--eval-every", "500",
+          "--eval-episodes", "1", "--final-eval-episodes", "2", "--out", str(out),
+          "--no-progress", "--eval-max-env-steps", "100"])  # fmt: skip
+    res = json.loads((out / "result.json").read_text())
+    for k in ["env_steps", "seed", "episodes", "return_mean", "return_std", "cost_mean",
+              "cost_std", "cost_violation_rate", "safe_completion_rate", "wall_s"]:  # fmt: skip
+        assert k in res
+    assert res["env_steps"] == 1000 and res["seed"] == 1 and res["episodes"] == 2
+    assert res["final_lagrange"] is not None and res["final_lagrange"] >= 0
+    rows = [json.loads(line) for line in (out / "curve.jsonl").read_text().splitlines()]
+    assert [r["env_steps"] for r in rows] == [0, 500, 1000]
+    assert {"env_steps", "return_mean", "cost_mean", "wall_s"} <= set(rows[0])
+    pol = load_policy(out / "policy.pt")
+    assert pol(np.zeros(60, np.float32)).shape == (2,)
+    assert (out / "policy.pt").stat().st_size < 1_000_000
+
+
+@pytest.mark.slow
+def test_tiny_shield_ppo_run(tmp_path):
+    args = make_args("shield_ppo", seed=0, out=str(tmp_path), min_positives=1, **TINY)
+    res = train(args)
+    assert res["algo"] == "shield_ppo" and res["env_steps"] == 1000
+    pol = load_shielded_policy(tmp_path / "policy.pt")
+    assert pol(np.zeros(60, np.float32)).shape == (2,)
+
+
+@pytest.mark.slow
+def test_ppo_learns_something_in_20k_steps(tmp_path):
+    args = make_args("ppo", seed=0, out=str(tmp_path), total_env_steps=40_000,
+                     steps_per_epoch=10_000, eval_every=0, final_eval_episodes=3,
+                     progress=False)  # fmt: skip
+    res = train(args)
+    assert res["last_epoch_train_return_mean"] > 0.0
