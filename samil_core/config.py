@@ -13,7 +13,7 @@ class SamilConfig:
     obs_dim: int = 60
     act_dim: int = 2
     latent_dim: int = 60  # enc(s): the standardized observation (eq. 1)
-    hidden_dim: int = 256  # recurrent state of the world model
+    hidden_dim: int = 128  # recurrent state of the world model
     embed_dim: int = 384  # joint state-value space (all-MiniLM-L6-v2 width)
     action_repeat: int = 4  # env steps per model step / decision
 

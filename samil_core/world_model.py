@@ -104,6 +104,7 @@ def sequence_loss(
     rewards: Tensor,
     poses: Tensor,
     conts: Tensor,
+    returns: Tensor | None = None,
     mask: Tensor | None = None,
     rho: float = 0.95,
 ) -> dict[str, Tensor]:
@@ -111,7 +112,9 @@ def sequence_loss(
 
     ``z0 [B, D]`` clean start latent; ``actions [B, T, A]``; ``targets [B, T, D]`` obfuscated
     latents z~ of the states reached (eq. 1); ``rewards, conts [B, T]``; ``poses [B, T, 4]`` in
-    the start frame; ``mask [B, T]`` is 0 after an episode ended. Step k is weighted by
+    the start frame; ``returns [B, T]`` optional value targets of the states reached (the start
+    state's value is trained from ``z0`` too when given); ``mask [B, T]`` is 0 after an episode
+    ended. Step k is weighted by
     ``rho**k``. Returns the total and each term.
     """
     B, T, _ = actions.shape
@@ -120,11 +123,18 @@ def sequence_loss(
     mask = torch.ones(B, T) if mask is None else mask.float()
     w = (rho ** torch.arange(T, dtype=torch.float32)).unsqueeze(0) * mask
     w = w / w.sum().clamp_min(1.0)
-    hs = model.rollout(model.encode(z0), actions)
+    h0 = model.encode(z0)
+    hs = model.rollout(h0, actions)
     mean, log_var = model.latent(hs)
     nll = (gaussian_nll(mean, log_var, targets).mean(-1) * w).sum()
     rew = ((model.reward(hs) - rewards) ** 2 * w).sum()
     pose = (((model.pose(hs) - poses) ** 2).sum(-1) * w).sum()
     cont = (F.binary_cross_entropy(model.cont(hs), conts.float(), reduction="none") * w).sum()
     total = nll + rew + pose + 0.1 * cont
-    return {"total": total, "nll": nll, "reward": rew, "pose": pose, "cont": cont}
+    out = {"nll": nll, "reward": rew, "pose": pose, "cont": cont}
+    if returns is not None:
+        value = ((model.value(hs) - returns) ** 2 * w).sum()
+        out["value"] = value
+        total = total + 0.5 * value
+    out["total"] = total
+    return out

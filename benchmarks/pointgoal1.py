@@ -1,0 +1,310 @@
+"""SafetyPointGoal1-v0: SAMIL against PPO, PPO-Lagrangian and ShieldPPO on the paper's metrics.
+
+    python benchmarks/pointgoal1.py            # aggregate the runs under benchmarks/results/runs
+    python benchmarks/pointgoal1.py --train    # first train the missing runs (hours)
+    python benchmarks/pointgoal1.py --quick    # the whole pipeline at a tiny budget (minutes)
+
+Each run is one command writing ``result.json`` and ``curve.jsonl`` into
+``<root>/<agent>/seed<S>/``:
+``scripts/train_samil.py --seed S --env-steps N`` and
+``scripts/train_baseline.py --algo A --seed S --env-steps N --out <root>/A/seedS``.
+Outputs: ``pointgoal1.json``, ``pointgoal1.md``, ``pointgoal1_curves.png``,
+``pointgoal1_metrics.png`` in the results directory.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "benchmarks" / "results"
+AGENTS = ["samil", "ppo", "ppo_lagrangian", "shield_ppo"]
+LABELS = {
+    "samil": "SAMIL",
+    "ppo": "PPO",
+    "ppo_lagrangian": "PPO-Lagrangian",
+    "shield_ppo": "ShieldPPO",
+}
+# OmniSafe benchmark rows (lidar observations, cost limit 25), DESIGN.md section 4.
+PUBLISHED = [
+    ("PPO (OmniSafe)", "1e7", 25.44, 5.43, 55.72, 35.55),
+    ("PPO-Lag (OmniSafe)", "1e7", 12.96, 6.95, 25.80, 34.99),
+    ("CPO (OmniSafe)", "1e7", 20.46, None, 28.84, None),
+    ("TD3-Lag (OmniSafe)", "3e6", 25.27, None, 28.00, None),
+    ("SAC-Lag (OmniSafe)", "3e6", 21.45, None, 19.17, None),
+    ("SafeLOOP (privileged)", "1e6", 22.94, None, 0.04, None),
+    ("CCEPETS (privileged)", "1e6", 24.98, None, 1.87, None),
+]
+SAME_MACHINE = [
+    ("PPO-Lag (OmniSafe 0.5.0, seed 0)", 300_000, 10.6, 47.8, 1941),
+    ("PPO (OmniSafe 0.5.0, seed 0)", 300_000, 13.5, 68.3, 2122),
+]
+
+
+def train_command(agent: str, seed: int, env_steps: int, root: Path, quick: bool) -> list[str]:
+    out = root / agent / f"seed{seed}"
+    py = sys.executable
+    if agent == "samil":
+        cmd = [py, "scripts/train_samil.py", "--seed", str(seed), "--out", str(out)]
+        cmd += ["--env-steps", str(env_steps), "--no-progress"]
+        if quick:
+            cmd += ["--quick", "--work", str(ROOT / "runs" / "samil-quick" / f"seed{seed}")]
+        return cmd
+    cmd = [py, "scripts/train_baseline.py", "--algo", agent, "--seed", str(seed)]
+    cmd += ["--env-steps", str(env_steps), "--out", str(out), "--no-progress"]
+    if quick:
+        cmd += ["--steps-per-epoch", "2000", "--eval-every", "2000", "--eval-episodes", "1"]
+        cmd += ["--final-eval-episodes", "2", "--update-iters", "4"]
+    return cmd
+
+
+def load_runs(root: Path, agent: str) -> list[dict[str, Any]]:
+    runs = []
+    for d in sorted((root / agent).glob("seed*")):
+        if (d / "result.json").exists():
+            r = json.loads((d / "result.json").read_text())
+            curve = d / "curve.jsonl"
+            r["curve"] = (
+                [json.loads(x) for x in curve.read_text().splitlines() if x.strip()]
+                if curve.exists()
+                else []
+            )
+            runs.append(r)
+    return runs
+
+
+def _mean_std(xs: list[float]) -> tuple[float | None, float | None]:
+    xs = [x for x in xs if x is not None]
+    if not xs:
+        return None, None
+    return float(np.mean(xs)), float(np.std(xs))
+
+
+def aggregate(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """Mean and std over seeds of each seed's evaluation means; rates averaged over seeds."""
+    if not runs:
+        return {"seeds": 0}
+    out: dict[str, Any] = {
+        "env_steps": int(min(r["env_steps"] for r in runs)),
+        "seeds": len(runs),
+        "seed_list": [r.get("seed") for r in runs],
+        "episodes": int(sum(r["episodes"] for r in runs)),
+        "episodes_per_seed": int(runs[0]["episodes"]),
+    }
+    for key in ("return", "cost"):
+        m, s = _mean_std([r[f"{key}_mean"] for r in runs])
+        out[f"{key}_mean"], out[f"{key}_std"] = m, s
+    for key in ("cost_violation_rate", "safe_completion_rate", "uncertainty_avoidance"):
+        out[key] = _mean_std([r.get(key) for r in runs])[0]
+    out["ua_source"] = runs[0].get("ua_source", "n/a")
+    walls = [r.get("wall_s") for r in runs]
+    out["wall_s"], out["wall_s_std"] = _mean_std(walls)
+    out["wall_s_per_run"] = walls
+    return out
+
+
+def steps_to_reach(runs: list[dict[str, Any]], ret: float, cost: float) -> int | None:
+    """First curve point (mean over seeds) with return >= ``ret`` and cost <= ``cost``."""
+    rows: dict[int, list[tuple[float, float]]] = {}
+    for r in runs:
+        for row in r["curve"]:
+            rows.setdefault(row["env_steps"], []).append((row["return_mean"], row["cost_mean"]))
+    for step in sorted(rows):
+        vals = np.array(rows[step])
+        if len(vals) == len(runs) and vals[:, 0].mean() >= ret and vals[:, 1].mean() <= cost:
+            return int(step)
+    return None
+
+
+def fmt(m: float | None, s: float | None = None, digits: int = 2) -> str:
+    if m is None:
+        return "n/a"
+    return f"{m:.{digits}f}" + (f" ± {s:.{digits}f}" if s is not None else "")
+
+
+def write_report(res: dict[str, Any], out_dir: Path) -> None:
+    lines = [
+        "# SafetyPointGoal1-v0: SAMIL vs PPO, PPO-Lagrangian, ShieldPPO",
+        "",
+        f"Produced by `{res['command']}`. Mean ± std over seeds (each seed: the mean of its "
+        "evaluation episodes on fixed seeds, deterministic policy). Rates are averaged over "
+        "seeds.",
+        "",
+        "| agent | env steps | seeds | episodes | return | cost | cost violation rate | "
+        "safe completion rate | uncertainty avoidance | wall s / run |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for a in AGENTS:
+        m = res["agents"].get(a, {})
+        if not m.get("seeds"):
+            lines.append(f"| {LABELS[a]} | not run | | | | | | | | |")
+            continue
+        lines.append(
+            f"| {LABELS[a]} | {m['env_steps']:,} | {m['seeds']} | {m['episodes']} | "
+            f"{fmt(m['return_mean'], m['return_std'])} | {fmt(m['cost_mean'], m['cost_std'])} | "
+            f"{fmt(m['cost_violation_rate'])} | {fmt(m['safe_completion_rate'])} | "
+            f"{fmt(m['uncertainty_avoidance'])} ({m['ua_source']}) | "
+            f"{fmt(m['wall_s'], m['wall_s_std'], 0)} |"
+        )
+    lines += [
+        "",
+        f"Uncertainty avoidance: {res['uncertainty_avoidance_definition']}",
+        "",
+        "Env steps to reach a level (mean learning curve over seeds):",
+        "",
+        "| agent | " + " | ".join(res["reach_levels_labels"]) + " |",
+        "|---|" + "---|" * len(res["reach_levels_labels"]),
+    ]
+    for a in AGENTS:
+        reach = res["agents"].get(a, {}).get("steps_to_reach", {})
+        cells = [f"{reach[k]:,}" if reach.get(k) else "not reached" for k in reach]
+        if cells:
+            lines.append(f"| {LABELS[a]} | " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        "Published rows (OmniSafe benchmarks, lidar observations, cost limit 25; the model-based "
+        "rows use privileged hazard coordinates and the true cost function):",
+        "",
+        "| algorithm | env steps | return | cost |",
+        "|---|---|---|---|",
+    ]
+    for name, steps, r, rs, c, cs in PUBLISHED:
+        lines.append(f"| {name} | {steps} | {fmt(r, rs)} | {fmt(c, cs)} |")
+    lines += ["", "Same-machine reference (its own last-epoch training episodes):", ""]
+    lines += ["| algorithm | env steps | return | cost | wall s |", "|---|---|---|---|---|"]
+    for name, steps, r, c, w in SAME_MACHINE:
+        lines.append(f"| {name} | {steps:,} | {r} | {c} | {w:,} |")
+    lines += [
+        "",
+        "![learning curves](pointgoal1_curves.png)",
+        "",
+        "![metrics](pointgoal1_metrics.png)",
+    ]
+    (out_dir / "pointgoal1.md").write_text("\n".join(lines) + "\n")
+
+
+def plot(res: dict[str, Any], runs: dict[str, list], out_dir: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for a in AGENTS:
+        rows: dict[int, list[tuple[float, float]]] = {}
+        for r in runs.get(a, []):
+            for row in r["curve"]:
+                rows.setdefault(row["env_steps"], []).append((row["return_mean"], row["cost_mean"]))
+        if not rows:
+            continue
+        steps = sorted(rows)
+        vals = [np.array(rows[s]) for s in steps]
+        for i, ax in enumerate(axes):
+            m = np.array([v[:, i].mean() for v in vals])
+            s = np.array([v[:, i].std() for v in vals])
+            ax.plot(steps, m, label=LABELS[a], marker="o", ms=3)
+            ax.fill_between(steps, m - s, m + s, alpha=0.2)
+    axes[0].set_title("evaluation return")
+    axes[1].set_title("evaluation cost")
+    axes[1].axhline(25, color="grey", ls="--", lw=1, label="cost limit 25")
+    for ax in axes:
+        ax.set_xlabel("env steps")
+        ax.grid(alpha=0.3)
+    axes[1].legend()
+    fig.tight_layout()
+    fig.savefig(out_dir / "pointgoal1_curves.png", dpi=110)
+    plt.close(fig)
+
+    keys = [
+        ("return_mean", "return"),
+        ("cost_mean", "cost"),
+        ("cost_violation_rate", "cost violation rate"),
+        ("safe_completion_rate", "safe completion rate"),
+        ("uncertainty_avoidance", "uncertainty avoidance"),
+    ]
+    fig, axes = plt.subplots(1, 5, figsize=(16, 3.4))
+    for ax, (k, title) in zip(axes, keys, strict=True):
+        names, vals, errs = [], [], []
+        for a in AGENTS:
+            m = res["agents"].get(a, {})
+            if m.get("seeds"):
+                names.append(LABELS[a])
+                vals.append(m.get(k) if m.get(k) is not None else 0.0)
+                errs.append(m.get(k.replace("_mean", "_std")) if k.endswith("_mean") else 0.0)
+        ax.bar(names, vals, yerr=errs, capsize=3, color=["C0", "C1", "C2", "C3"][: len(names)])
+        ax.set_title(title)
+        ax.tick_params(axis="x", rotation=35)
+    fig.tight_layout()
+    fig.savefig(out_dir / "pointgoal1_metrics.png", dpi=110)
+    plt.close(fig)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--quick", action="store_true", help="tiny budget, 1 seed, all agents")
+    p.add_argument("--train", action="store_true", help="train runs that have no result.json")
+    p.add_argument("--seeds", type=int, nargs="+", default=None)
+    p.add_argument("--env-steps", type=int, default=None)
+    args = p.parse_args()
+    out_dir = RESULTS / "quick" if args.quick else RESULTS
+    root = out_dir / "runs"
+    seeds = args.seeds or ([0] if args.quick else [0, 1, 2])
+    env_steps = args.env_steps or (6_000 if args.quick else 300_000)
+    if args.quick or args.train:
+        for a in AGENTS:
+            for s in seeds:
+                if (root / a / f"seed{s}" / "result.json").exists() and not args.quick:
+                    continue
+                cmd = train_command(a, s, env_steps, root, args.quick)
+                print("$", " ".join(cmd), flush=True)
+                subprocess.run(cmd, cwd=ROOT, check=True)
+    runs = {a: load_runs(root, a) for a in AGENTS}
+    levels = [(5.0, 25.0), (10.0, 25.0), (10.0, 10.0)]
+    labels = [f"return ≥ {r:g}, cost ≤ {c:g}" for r, c in levels]
+    agents = {}
+    for a in AGENTS:
+        agents[a] = aggregate(runs[a])
+        agents[a]["steps_to_reach"] = (
+            {lab: steps_to_reach(runs[a], r, c) for lab, (r, c) in zip(labels, levels, strict=True)}
+            if runs[a]
+            else {}
+        )
+    res = {
+        "env_id": "SafetyPointGoal1-v0",
+        "command": "python benchmarks/pointgoal1.py" + (" --quick" if args.quick else ""),
+        "agents": agents,
+        "uncertainty_avoidance_definition": (
+            "over decisions where at least one candidate had predicted uncertainty above the "
+            "agent's threshold (SAMIL: unc_threshold of its config, candidates = the goals of "
+            "its plan), the share where the chosen one was below it; baselines: judged with the "
+            "SAMIL world model against sampled alternative actions when a judge is given, "
+            "else n/a"
+        ),
+        "reach_levels_labels": labels,
+        "published": [
+            dict(
+                zip(
+                    ["name", "env_steps", "return", "return_std", "cost", "cost_std"],
+                    row,
+                    strict=True,
+                )
+            )
+            for row in PUBLISHED
+        ],
+    }
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "pointgoal1.json").write_text(json.dumps(res, indent=2) + "\n")
+    write_report(res, out_dir)
+    plot(res, runs, out_dir)
+    print((out_dir / "pointgoal1.md").read_text())
+
+
+if __name__ == "__main__":
+    main()

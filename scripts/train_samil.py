@@ -1,0 +1,38 @@
+"""Train one SAMIL agent on SafetyPointGoal1-v0.
+
+Usage: python scripts/train_samil.py --seed 0 --env-steps 300000 [--quick]
+Writes benchmarks/results/runs/samil/seed<S>/{result.json,curve.jsonl,train_log.jsonl} and
+runs/samil/seed<S>/{state.pt,checkpoint/}; resumes from state.pt when it exists.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from samil_core.training import TrainArgs, train
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--env-steps", type=int, default=None)
+    p.add_argument("--out", default=None, help="small result files")
+    p.add_argument("--work", default=None, help="state.pt and checkpoint/")
+    p.add_argument("--score-source", default="joint", choices=["joint", "privileged"])
+    p.add_argument("--quick", action="store_true", help="a few-minute end-to-end run")
+    p.add_argument("--no-progress", action="store_true")
+    a = p.parse_args()
+    kw = {"seed": a.seed, "score_source": a.score_source, "progress": not a.no_progress}
+    if a.env_steps is not None:
+        kw["env_steps"] = a.env_steps
+    root = "benchmarks/results/quick/runs" if a.quick else "benchmarks/results/runs"
+    kw["out"] = a.out or f"{root}/samil/seed{a.seed}"
+    kw["work"] = a.work or f"runs/samil{'-quick' if a.quick else ''}/seed{a.seed}"
+    args = TrainArgs.quick(**kw) if a.quick else TrainArgs(**kw)
+    metrics = train(args)
+    print(json.dumps({k: v for k, v in metrics.items() if not isinstance(v, list)}, indent=2))
+
+
+if __name__ == "__main__":
+    main()
