@@ -228,3 +228,71 @@ def run_episode(
 def random_policy(rng: np.random.Generator) -> Policy:
     """Uniform random actions in [-1, 1]^2."""
     return lambda obs: rng.uniform(-1.0, 1.0, size=ACT_DIM).astype(np.float32)
+
+
+BatchPolicy = Callable[[np.ndarray], np.ndarray]
+"""Observations ``[N, 60]`` -> actions ``[N, 2]``."""
+
+
+def run_episodes_vectorized(
+    envs: list,
+    policy: BatchPolicy,
+    seeds: list[int],
+    action_repeat: int = 1,
+    max_env_steps: int = EPISODE_STEPS,
+) -> list[Episode]:
+    """Step ``len(envs)`` envs in lockstep with one batched policy call per decision.
+
+    Episode ``i`` runs in ``envs[i]`` from ``reset(seed=seeds[i])``; an env that finishes early
+    is stepped no further (its rows are dropped from later batches). Same records as
+    ``run_episode``.
+    """
+    if len(envs) != len(seeds):
+        raise ValueError("one seed per env")
+    obs = [env.reset(seed=s)[0].astype(np.float32) for env, s in zip(envs, seeds, strict=True)]
+    recs = [
+        {
+            "obs": [o],
+            "act": [],
+            "rew": [],
+            "cost": [],
+            "term": [],
+            "goals": 0,
+            "steps": 0,
+            "priv": [privileged_state(env).as_array()],
+        }
+        for o, env in zip(obs, envs, strict=True)
+    ]
+    live = list(range(len(envs)))
+    while live:
+        acts = np.clip(np.asarray(policy(np.stack([obs[i] for i in live])), np.float32), -1, 1)
+        still = []
+        for a, i in zip(acts, live, strict=True):
+            r = recs[i]
+            n = min(action_repeat, max_env_steps - r["steps"])
+            o, rew, c, term, trunc, info = repeat_step(envs[i], a, n)
+            obs[i] = o.astype(np.float32)
+            r["steps"] += n
+            r["goals"] += int(info.get("goal_met", False))
+            r["obs"].append(obs[i])
+            r["act"].append(a)
+            r["rew"].append(rew)
+            r["cost"].append(c)
+            r["term"].append(bool(term))
+            r["priv"].append(privileged_state(envs[i]).as_array())
+            if not (term or trunc or r["steps"] >= max_env_steps):
+                still.append(i)
+        live = still
+    return [
+        Episode(
+            obs=np.stack(r["obs"]),
+            actions=np.stack(r["act"]).astype(np.float32),
+            rewards=np.asarray(r["rew"], np.float32),
+            costs=np.asarray(r["cost"], np.float32),
+            terminated=np.asarray(r["term"]),
+            priv=np.stack(r["priv"]),
+            goals_reached=r["goals"],
+            env_steps=r["steps"],
+        )
+        for r in recs
+    ]

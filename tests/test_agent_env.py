@@ -69,3 +69,18 @@ def test_cost_is_one_exactly_when_inside_a_hazard():
         agree += (cost > 0) == now.in_hazard
     assert inside > 20  # the controller does reach the hazard
     assert agree == 300
+
+
+def test_vectorized_collection_matches_sequential_episodes():
+    from samil_core.envs import run_episodes_vectorized
+
+    def policy(obs):  # deterministic in the observation
+        return np.tanh(obs[..., 12:14] - obs[..., 28:30])
+
+    envs = [make_env(), make_env()]
+    batched = run_episodes_vectorized(envs, policy, seeds=[5, 6], action_repeat=2, max_env_steps=60)
+    for ep, seed in zip(batched, [5, 6], strict=True):
+        ref = run_episode(make_env(), policy, seed=seed, action_repeat=2, max_env_steps=60)
+        assert ep.env_steps == ref.env_steps == 60
+        assert np.allclose(ep.obs, ref.obs) and np.allclose(ep.costs, ref.costs)
+        assert np.allclose(ep.priv, ref.priv)
