@@ -327,9 +327,16 @@ def train(args: PPOArgs, hooks: PPOHooks | None = None) -> dict[str, Any]:
     env = make_env(args.env_id, seed=args.seed)
     ac = ActorCritic(OBS_DIM, ACT_DIM, args.hidden, args.init_log_std)
     rms = RunningMeanStd(OBS_DIM, args.obs_clip)
-    pi_opt = torch.optim.Adam([*ac.actor.parameters(), ac.log_std], lr=args.actor_lr)
-    v_opt = torch.optim.Adam(ac.critic.parameters(), lr=args.critic_lr)
-    c_opt = torch.optim.Adam(ac.cost_critic.parameters(), lr=args.critic_lr)
+    # One Adam over three parameter groups (actor, critic, cost critic): the same as three
+    # separate Adams since the losses touch disjoint parameters, with one backward per minibatch.
+    pi_params = [*ac.actor.parameters(), ac.log_std]
+    opt = torch.optim.Adam(
+        [
+            {"params": pi_params, "lr": args.actor_lr},
+            {"params": list(ac.critic.parameters()), "lr": args.critic_lr},
+            {"params": list(ac.cost_critic.parameters()), "lr": args.critic_lr},
+        ]
+    )
     lagrange = Lagrange(args.cost_limit, args.lagrangian_init, args.lambda_lr)
     epochs = max(1, args.total_env_steps // args.steps_per_epoch)
     N = args.steps_per_epoch
@@ -345,9 +352,7 @@ def train(args: PPOArgs, hooks: PPOHooks | None = None) -> dict[str, Any]:
         ck = torch.load(ckpt_path, map_location="cpu", weights_only=False)
         ac.load_state_dict(ck["ac"])
         rms.load_state_dict(ck["rms"])
-        pi_opt.load_state_dict(ck["pi_opt"])
-        v_opt.load_state_dict(ck["v_opt"])
-        c_opt.load_state_dict(ck["c_opt"])
+        opt.load_state_dict(ck["opt"])
         lagrange.load_state_dict(ck["lagrange"])
         hooks.load_state_dict(ck["hooks"])
         start_epoch, global_step, history = ck["epoch"], ck["global_step"], ck["history"]
@@ -372,8 +377,7 @@ def train(args: PPOArgs, hooks: PPOHooks | None = None) -> dict[str, Any]:
     for epoch in range(start_epoch, epochs):
         t_epoch = time.time()
         if args.linear_lr_decay:
-            for g in pi_opt.param_groups:
-                g["lr"] = args.actor_lr * (1.0 - epoch / epochs)
+            opt.param_groups[0]["lr"] = args.actor_lr * (1.0 - epoch / epochs)
         ep_returns, ep_costs = [], []
         # ---- rollout -----------------------------------------------------------------------
         for t in range(N):
@@ -442,23 +446,18 @@ def train(args: PPOArgs, hooks: PPOHooks | None = None) -> dict[str, Any]:
                 clipped = ratio.clamp(1 - args.clip_coef, 1 + args.clip_coef)
                 pi_loss = -torch.min(ratio * b_adv[mb], clipped * b_adv[mb]).mean()
                 pi_loss = pi_loss - args.ent_coef * d.entropy().sum(-1).mean()
-                pi_opt.zero_grad()
-                pi_loss.backward()
-                nn.utils.clip_grad_norm_([*ac.actor.parameters(), ac.log_std], args.max_grad_norm)
-                pi_opt.step()
                 v_loss = ((ac.value(b_obs[mb]) - b_ret[mb]) ** 2).mean()
-                v_loss = v_loss + args.critic_norm_coef * _l2(ac.critic)
-                v_opt.zero_grad()
-                v_loss.backward()
-                nn.utils.clip_grad_norm_(ac.critic.parameters(), args.max_grad_norm)
-                v_opt.step()
+                loss = pi_loss + v_loss + args.critic_norm_coef * _l2(ac.critic)
                 if args.use_lagrangian:
                     c_loss = ((ac.cost_value(b_obs[mb]) - b_cret[mb]) ** 2).mean()
-                    c_loss = c_loss + args.critic_norm_coef * _l2(ac.cost_critic)
-                    c_opt.zero_grad()
-                    c_loss.backward()
+                    loss = loss + c_loss + args.critic_norm_coef * _l2(ac.cost_critic)
+                opt.zero_grad()
+                loss.backward()
+                nn.utils.clip_grad_norm_(pi_params, args.max_grad_norm)
+                nn.utils.clip_grad_norm_(ac.critic.parameters(), args.max_grad_norm)
+                if args.use_lagrangian:
                     nn.utils.clip_grad_norm_(ac.cost_critic.parameters(), args.max_grad_norm)
-                    c_opt.step()
+                opt.step()
             iters += 1
             with torch.no_grad():
                 kl = float(_gaussian_kl(b_mu, old_log_std, ac.actor(b_obs), ac.log_std))
@@ -488,8 +487,7 @@ def train(args: PPOArgs, hooks: PPOHooks | None = None) -> dict[str, Any]:
                 f.write(json.dumps(row) + "\n")
             torch.save(
                 {
-                    "ac": ac.state_dict(), "rms": rms.state_dict(), "pi_opt": pi_opt.state_dict(),
-                    "v_opt": v_opt.state_dict(), "c_opt": c_opt.state_dict(),
+                    "ac": ac.state_dict(), "rms": rms.state_dict(), "opt": opt.state_dict(),
                     "lagrange": lagrange.state_dict(), "hooks": hooks.state_dict(),
                     "epoch": epoch + 1, "global_step": global_step, "history": history,
                     "wall_s": time.time() - t_start,
