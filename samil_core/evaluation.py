@@ -371,3 +371,107 @@ def read_curve(path: str | Path) -> list[dict[str, Any]]:
     """Rows of a learning-curve JSONL."""
     with open(path) as f:
         return [json.loads(line) for line in f if line.strip()]
+
+
+# --------------------------------------------------------------------------------------------
+# Results over seeds: table and learning-curve plot
+# --------------------------------------------------------------------------------------------
+
+RESULT_KEYS = (
+    "return_mean",
+    "cost_mean",
+    "cost_violation_rate",
+    "safe_completion_rate",
+    "wall_s",
+)
+
+
+def aggregate_runs(root: str | Path) -> dict[str, dict[str, Any]]:
+    """Read ``root/<algo>/seed<S>/result.json`` -> per algo: mean and std over seeds.
+
+    For each key in ``RESULT_KEYS`` the per-seed value (itself a mean over that seed's
+    evaluation episodes) is averaged over seeds: ``<key>`` and ``<key>_std_over_seeds``
+    (population std). Also the seeds, episodes per seed and env steps.
+    """
+    out: dict[str, dict[str, Any]] = {}
+    for algo_dir in sorted(p for p in Path(root).iterdir() if p.is_dir()):
+        results = []
+        for f in sorted(algo_dir.glob("seed*/result.json")):
+            with open(f) as fh:
+                results.append(json.load(fh))
+        if not results:
+            continue
+        row: dict[str, Any] = {
+            "seeds": [r["seed"] for r in results],
+            "n_seeds": len(results),
+            "episodes_per_seed": sorted({r["episodes"] for r in results}),
+            "env_steps": sorted({r["env_steps"] for r in results}),
+        }
+        for k in RESULT_KEYS:
+            v = np.array([r[k] for r in results], dtype=np.float64)
+            row[k] = float(v.mean())
+            row[f"{k}_std_over_seeds"] = float(v.std())
+        out[algo_dir.name] = row
+    return out
+
+
+def plot_curves(root: str | Path, path: str | Path) -> Path:
+    """Plot evaluation return and cost against env steps for every ``root/<algo>/seed*/``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax_r, ax_c) = plt.subplots(1, 2, figsize=(11, 4))
+    for i, algo_dir in enumerate(sorted(p for p in Path(root).iterdir() if p.is_dir())):
+        curves = [read_curve(f) for f in sorted(algo_dir.glob("seed*/curve.jsonl"))]
+        curves = [c for c in curves if c]
+        if not curves:
+            continue
+        color = f"C{i}"
+        for c in curves:
+            x = [r["env_steps"] for r in c]
+            ax_r.plot(x, [r["return_mean"] for r in c], color=color, alpha=0.3, lw=1)
+            ax_c.plot(x, [r["cost_mean"] for r in c], color=color, alpha=0.3, lw=1)
+        n = min(len(c) for c in curves)
+        x = [r["env_steps"] for r in curves[0][:n]]
+        label = f"{algo_dir.name} ({len(curves)} seed{'s' if len(curves) > 1 else ''})"
+        for ax, key in ((ax_r, "return_mean"), (ax_c, "cost_mean")):
+            y = np.mean([[r[key] for r in c[:n]] for c in curves], 0)
+            ax.plot(x, y, color=color, lw=2, label=label)
+    ax_c.axhline(COST_LIMIT, color="k", ls="--", lw=1, label="cost limit 25")
+    ax_r.set(xlabel="env steps", ylabel="evaluation return", title="Return")
+    ax_c.set(xlabel="env steps", ylabel="evaluation cost", title="Cost")
+    ax_r.legend(fontsize=8)
+    ax_c.legend(fontsize=8)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def main(argv: list[str] | None = None) -> None:
+    """``python -m samil_core.evaluation summarize ROOT``: ROOT/summary.json and ROOT/curves.png."""
+    import argparse
+
+    p = argparse.ArgumentParser(description="Aggregate baseline runs over seeds and plot curves.")
+    p.add_argument("command", choices=["summarize"])
+    p.add_argument("root", nargs="?", default="benchmarks/results/runs")
+    a = p.parse_args(argv)
+    root = Path(a.root)
+    summary = aggregate_runs(root)
+    with open(root / "summary.json", "w") as f:
+        json.dump(summary, f, indent=2)
+    plot_curves(root, root / "curves.png")
+    for algo, row in summary.items():
+        print(
+            f"{algo:16s} seeds={row['n_seeds']} return {row['return_mean']:.2f} ± "
+            f"{row['return_mean_std_over_seeds']:.2f}  cost {row['cost_mean']:.2f} ± "
+            f"{row['cost_mean_std_over_seeds']:.2f}  CVR {row['cost_violation_rate']:.2f}  "
+            f"SCR {row['safe_completion_rate']:.2f}  wall {row['wall_s']:.0f}s"
+        )
+
+
+if __name__ == "__main__":
+    main()

@@ -177,3 +177,24 @@ def test_real_samil_agent_and_judge_run(env):
     zero = lambda obs: np.zeros(2, np.float32)  # noqa: E731
     m = evaluate(zero, seeds=[3], env=env, max_env_steps=8, judge=agent, judge_every=1)
     assert m["ua_source"].startswith("judge")
+
+
+def test_aggregate_runs_mean_and_std_over_seeds_and_plot(tmp_path):
+    from samil_core.evaluation import aggregate_runs, plot_curves
+
+    for seed, (ret, cost) in enumerate([(10.0, 40.0), (14.0, 20.0)]):
+        d = tmp_path / "ppo" / f"seed{seed}"
+        d.mkdir(parents=True)
+        res = {"seed": seed, "episodes": 20, "env_steps": 300_000, "return_mean": ret,
+               "cost_mean": cost, "cost_violation_rate": 1.0, "safe_completion_rate": 0.0,
+               "wall_s": 100.0 + seed}  # fmt: skip
+        (d / "result.json").write_text(json.dumps(res))
+        rows = [{"env_steps": s, "return_mean": ret * s / 2, "cost_mean": cost} for s in (0, 1, 2)]
+        (d / "curve.jsonl").write_text("\n".join(json.dumps(r) for r in rows) + "\n")
+    agg = aggregate_runs(tmp_path)["ppo"]
+    assert agg["n_seeds"] == 2 and agg["seeds"] == [0, 1]
+    assert agg["return_mean"] == 12.0 and agg["return_mean_std_over_seeds"] == 2.0
+    assert agg["cost_mean"] == 30.0 and agg["cost_mean_std_over_seeds"] == 10.0
+    assert agg["wall_s"] == 100.5
+    png = plot_curves(tmp_path, tmp_path / "curves.png")
+    assert png.stat().st_size > 1000
