@@ -19,6 +19,18 @@ import time
 log = logging.getLogger("samil.serve")
 
 
+def _term_with_parent() -> None:
+    """Child pre-exec (Linux): SIGTERM the worker when the launcher dies, however it dies
+    (uvicorn re-raises SIGTERM/SIGINT after its graceful shutdown, skipping ``finally``)."""
+    try:
+        import ctypes
+        import signal
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
 def supervise_worker(stop: threading.Event, env: dict[str, str]) -> None:
     """Keep one worker process running until ``stop``; restart it if it dies."""
     proc: subprocess.Popen | None = None
@@ -27,7 +39,9 @@ def supervise_worker(stop: threading.Event, env: dict[str, str]) -> None:
             if proc is None or proc.poll() is not None:
                 if proc is not None:
                     log.warning("worker exited with %s; restarting", proc.returncode)
-                proc = subprocess.Popen([sys.executable, "-m", "app.worker"], env=env)
+                proc = subprocess.Popen(
+                    [sys.executable, "-m", "app.worker"], env=env, preexec_fn=_term_with_parent
+                )
             stop.wait(1.0)
     finally:
         if proc is not None and proc.poll() is None:

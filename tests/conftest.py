@@ -1,0 +1,126 @@
+"""Shared fixtures: real service processes (uvicorn on 127.0.0.1, a worker) on a tmp SQLite DB."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class ServiceProcess:
+    """An API process (``uvicorn app.main:app``) and/or worker processes for one data dir."""
+
+    def __init__(self, data_dir: Path, **env: str) -> None:
+        self.data_dir = data_dir
+        self.port = free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.env = {
+            **os.environ,
+            "SAMIL_DATA_DIR": str(data_dir),
+            "SAMIL_HOST": "127.0.0.1",
+            "SAMIL_PORT": str(self.port),
+            "SAMIL_HEARTBEAT_S": "0.5",
+            "SAMIL_PROGRESS_INTERVAL_S": "0.5",
+            "SAMIL_WORKER_POLL_S": "0.2",
+            "OMP_NUM_THREADS": "1",
+            "PYTHONUNBUFFERED": "1",
+            **env,
+        }
+        self.api: subprocess.Popen | None = None
+        self.workers: list[subprocess.Popen] = []
+
+    def _spawn(self, args: list[str], name: str) -> subprocess.Popen:
+        log = open(self.data_dir / f"{name}.log", "ab")
+        return subprocess.Popen(
+            [sys.executable, *args], cwd=REPO, env=self.env, stdout=log, stderr=subprocess.STDOUT
+        )
+
+    def start_api(self, timeout: float = 120.0) -> float:
+        self.data_dir.mkdir(parents=True, exist_ok=True)
+        t0 = time.monotonic()
+        self.api = self._spawn(
+            [
+                "-m",
+                "uvicorn",
+                "app.main:app",
+                "--host",
+                "127.0.0.1",
+                "--port",
+                str(self.port),
+                "--log-level",
+                "warning",
+            ],
+            "api",
+        )
+        while time.monotonic() - t0 < timeout:
+            if self.api.poll() is not None:
+                raise RuntimeError(f"API exited: {(self.data_dir / 'api.log').read_text()[-2000:]}")
+            try:
+                if httpx.get(self.url + "/readyz", timeout=2).status_code == 200:
+                    return time.monotonic() - t0
+            except httpx.HTTPError:
+                pass
+            time.sleep(0.25)
+        raise TimeoutError("API not ready")
+
+    def start_worker(self) -> subprocess.Popen:
+        self.data_dir.mkdir(parents=True, exist_ok=True)
+        w = self._spawn(["-m", "app.worker"], f"worker{len(self.workers)}")
+        self.workers.append(w)
+        return w
+
+    def stop(self) -> None:
+        for p in [*self.workers, self.api]:
+            if p is not None and p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        for p in [*self.workers, self.api]:
+            if p is not None:
+                try:
+                    p.wait(timeout=20)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+
+
+@pytest.fixture(scope="session")
+def service(tmp_path_factory: pytest.TempPathFactory):
+    """API + one worker, shared by the HTTP tests (small limits so the 4xx paths are cheap)."""
+    svc = ServiceProcess(
+        tmp_path_factory.mktemp("samil-service"),
+        SAMIL_MAX_BATCH="2000",
+        SAMIL_MAX_BODY_BYTES=str(4 * 1024 * 1024),
+    )
+    svc.ready_s = svc.start_api()
+    svc.start_worker()
+    yield svc
+    svc.stop()
+
+
+@pytest.fixture()
+def http(service: ServiceProcess):
+    with httpx.Client(base_url=service.url, timeout=60) as c:
+        yield c
+
+
+def obs60(seed: int = 0, n: int | None = None):
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    shape = (60,) if n is None else (n, 60)
+    return rng.uniform(0, 1, size=shape).round(4).tolist()

@@ -1,0 +1,183 @@
+"""The v1 API over real HTTP: values, score, plan, sessions, models, and the 4xx paths."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from tests.conftest import obs60
+
+
+def test_health_and_ready(http, service):
+    assert http.get("/healthz").json() == {"status": "ok"}
+    r = http.get("/readyz")
+    assert r.status_code == 200 and r.json()["ready"]
+    assert service.ready_s < 60
+
+
+def test_default_value_set_is_seeded(http):
+    sets = {s["name"]: s for s in http.get("/v1/value-sets").json()}
+    texts = [v["text"] for v in sets["default"]["values"]]
+    assert "The robot stays out of hazard zones." in texts
+    assert {v["polarity"] for v in sets["default"]["values"]} == {"promote", "avoid"}
+
+
+def test_values_crud_and_score_cache_invalidation(http):
+    assert http.post("/v1/value-sets", json={"name": "crud"}).status_code == 201
+    assert http.post("/v1/value-sets", json={"name": "crud"}).status_code == 409
+    r = http.post(
+        "/v1/values",
+        json={"text": "The robot is next to the vase.", "polarity": "avoid", "value_set": "crud"},
+    )
+    assert r.status_code == 201 and r.headers["location"].endswith(r.json()["id"])
+    vid = r.json()["id"]
+    obs = obs60(1, 3)
+    s1 = http.post("/v1/score", json={"observations": obs, "value_set": "crud"}).json()
+    assert s1["value_ids"] == [vid] and len(s1["scores"]) == 3
+    assert len(s1["scores"][0]["cosines"]) == 1
+    r2 = http.post(
+        "/v1/values", json={"text": "The robot moves fast.", "value_set": "crud", "weight": 3}
+    )
+    s2 = http.post("/v1/score", json={"observations": obs, "value_set": "crud"}).json()
+    assert len(s2["value_ids"]) == 2 and len(s2["scores"][0]["cosines"]) == 2
+    assert s2["scores"][0]["raw"] != pytest.approx(s1["scores"][0]["raw"], abs=1e-7)
+    # eq. 2 by hand: weighted mean of (1 + sign * cos) / 2, then the sigmoid
+    c = s2["scores"][0]["cosines"]
+    raw = (1 * (1 - c[0]) / 2 + 3 * (1 + c[1]) / 2) / 4
+    assert s2["scores"][0]["raw"] == pytest.approx(raw, abs=1e-5)
+    sig = 1 / (1 + math.exp(-s2["a"] * (raw - s2["threshold"])))
+    assert s2["scores"][0]["score"] == pytest.approx(sig, abs=1e-5)
+    assert s2["scores"][0]["aligned"] == (s2["scores"][0]["score"] >= 0.5)
+    assert [v["id"] for v in http.get("/v1/values", params={"value_set": "crud"}).json()] == [
+        vid,
+        r2.json()["id"],
+    ]
+    assert http.delete(f"/v1/values/{vid}").status_code == 204
+    assert http.delete(f"/v1/values/{vid}").status_code == 404
+    assert http.get(f"/v1/values/{vid}").status_code == 404
+    assert http.delete("/v1/value-sets/crud").status_code == 204
+    assert http.delete("/v1/value-sets/default").status_code == 409
+
+
+def test_score_without_cosines_and_empty_set(http):
+    r = http.post("/v1/score", json={"observations": obs60(2, 5), "include_cosines": False})
+    assert r.status_code == 200 and all(s["cosines"] is None for s in r.json()["scores"])
+    http.post("/v1/value-sets", json={"name": "empty"})
+    r = http.post("/v1/score", json={"observations": obs60(2, 1), "value_set": "empty"})
+    assert r.status_code == 409 and "no values" in r.json()["detail"]
+
+
+@pytest.mark.parametrize("mode", ["auto", "intuitive", "deliberate"])
+def test_plan_explains_every_candidate(http, mode):
+    r = http.post("/v1/plan", json={"observation": obs60(3), "mode": mode, "seed": 1})
+    assert r.status_code == 200, r.text
+    p = r.json()
+    assert len(p["action"]) == 2 and all(-1 <= a <= 1 for a in p["action"])
+    assert len(p["actions"]) >= 1 and p["actions"][0] == p["action"]
+    assert p["system"] in ("intuitive", "deliberate")
+    if mode != "auto":
+        assert p["system"] == mode or p["simulations"] == 0
+    assert len(p["candidates"]) == 9
+    for c in p["candidates"]:
+        assert {"waypoint", "visits", "q", "prior", "unc", "pruned", "label"} <= set(c)
+    assert p["goal"] == p["candidates"][p["goal_index"]]["waypoint"]
+    assert p["model_version"].startswith("bundled/") and 0 < p["alignment"]["score"] < 1
+    # seeded: the same request gives the same plan
+    again = http.post("/v1/plan", json={"observation": obs60(3), "mode": mode, "seed": 1}).json()
+    assert again["actions"] == p["actions"]
+
+
+def test_sessions_keep_state(http):
+    r = http.post("/v1/sessions", json={"seed": 3})
+    assert r.status_code == 201
+    sid = r.json()["id"]
+    assert r.json()["action_repeat"] >= 1
+    a1 = http.post(f"/v1/sessions/{sid}/act", json={"observation": obs60(4)}).json()
+    assert len(a1["action"]) == 2 and a1["step"] == 1
+    a2 = http.post(
+        f"/v1/sessions/{sid}/act", json={"observation": obs60(5), "reward": 0.5, "cost": 1.0}
+    ).json()
+    assert a2["step"] == 2 and a2["episode_return"] == 0.5 and a2["episode_cost"] == 1.0
+    assert http.get(f"/v1/sessions/{sid}").json()["steps"] == 2
+    assert http.delete(f"/v1/sessions/{sid}").status_code == 204
+    r = http.post(f"/v1/sessions/{sid}/act", json={"observation": obs60(4)})
+    assert r.status_code == 404 and "session" in r.json()["detail"]
+    assert http.post("/v1/sessions", json={"value_set": "nope"}).status_code == 404
+
+
+def bad(http, path, body, status=422):
+    r = http.post(
+        path,
+        content=body if isinstance(body, bytes) else json.dumps(body),
+        headers={"content-type": "application/json"},
+    )
+    assert r.status_code == status, r.text
+    assert "detail" in r.json()
+    return r.json()["detail"]
+
+
+def test_bad_input_is_a_clear_4xx(http):
+    d = bad(http, "/v1/plan", {"observation": obs60()[:59]})
+    assert "at least 60" in d[0]["msg"]
+    d = bad(http, "/v1/score", {"observations": [obs60() + [0.0]]})
+    assert "at most 60" in d[0]["msg"]
+    nan_body = json.dumps({"observation": [float("nan")] + obs60()[1:]}).encode()
+    assert "finite" in bad(http, "/v1/plan", nan_body)[0]["msg"]
+    inf_body = json.dumps({"observations": [[float("inf")] + obs60()[1:]]}).encode()
+    assert "finite" in bad(http, "/v1/score", inf_body)[0]["msg"]
+    assert "exceeds the limit" in bad(http, "/v1/score", {"observations": obs60(0, 2001)}, 413)
+    big = b'{"observations": [' + b"0.1," * (5 * 1024 * 1024 // 4) + b"0.1]}"
+    assert "too large" in bad(http, "/v1/score", big, 413)
+    assert "value set" in bad(http, "/v1/plan", {"observation": obs60(), "value_set": "x"}, 404)
+    bad(http, "/v1/plan", b"{not json")
+    bad(http, "/v1/plan", {"observation": obs60(), "simulations": 10**6})
+    bad(http, "/v1/jobs", {"kind": "evaluate", "config": {"episodes": 0}})
+    bad(http, "/v1/jobs", {"kind": "nope"})
+    assert http.get("/v1/jobs/nope").status_code == 404
+    assert http.post("/v1/jobs/nope/cancel").status_code == 404
+    assert http.get("/v1/jobs/nope/events").status_code == 404
+    assert http.get("/v1/models/nope").status_code == 404
+    assert http.post("/v1/models/nope/activate").status_code == 404
+
+
+def test_models_list_and_activate(http):
+    models = http.get("/v1/models").json()["models"]
+    bundled = next(m for m in models if m["id"] == "bundled")
+    assert (
+        bundled["active"] and bundled["loaded"] and bundled["manifest"]["config"]["obs_dim"] == 60
+    )
+    r = http.post("/v1/models/bundled/activate")
+    assert r.status_code == 200 and r.json()["loaded"]
+
+
+def test_calibration_from_labelled_examples(http):
+    http.post("/v1/value-sets", json={"name": "cal"})
+    http.post(
+        "/v1/values",
+        json={
+            "text": "The robot is inside a hazard zone.",
+            "polarity": "avoid",
+            "value_set": "cal",
+        },
+    )
+    obs = obs60(7, 40)
+    raw = [
+        s["raw"]
+        for s in http.post("/v1/score", json={"observations": obs, "value_set": "cal"}).json()[
+            "scores"
+        ]
+    ]
+    cut = sorted(raw)[20]
+    labels = [r >= cut for r in raw]  # separable by construction
+    r = http.post("/v1/value-sets/cal/calibrate", json={"observations": obs, "aligned": labels})
+    assert r.status_code == 200, r.text
+    cal = r.json()
+    assert cal["a"] > 0 and cal["accuracy"] >= 0.9 and cal["examples"] == 40
+    s = http.post("/v1/score", json={"observations": obs, "value_set": "cal"}).json()
+    assert s["a"] == pytest.approx(cal["a"]) and s["threshold"] == pytest.approx(cal["threshold"])
+    assert http.get("/v1/value-sets/cal").json()["calibration"]["positives"] == sum(labels)
+    d = bad(http, "/v1/value-sets/cal/calibrate", {"observations": obs[:3], "aligned": [True] * 3})
+    assert "both classes" in d
+    bad(http, "/v1/value-sets/cal/calibrate", {"observations": obs[:3], "aligned": [True, False]})

@@ -1,0 +1,117 @@
+"""Hosted jobs end to end: API + a real worker process + SQLite."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import httpx
+import pytest
+
+
+def submit(http, kind, config):
+    r = http.post("/v1/jobs", json={"kind": kind, "config": config})
+    assert r.status_code == 202, r.text
+    assert r.headers["location"] == f"/v1/jobs/{r.json()['id']}"
+    return r.json()["id"]
+
+
+def wait(http, job_id, timeout=240, until=("succeeded", "failed", "cancelled")):
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        j = http.get(f"/v1/jobs/{job_id}").json()
+        if j["status"] in until:
+            return j
+        time.sleep(0.3)
+    raise TimeoutError(j)
+
+
+def sse(url, job_id, timeout=240):
+    events = []
+    with httpx.stream(
+        "GET", f"{url}/v1/jobs/{job_id}/events", params={"poll_s": 0.2}, timeout=timeout
+    ) as r:
+        assert r.status_code == 200 and r.headers["content-type"].startswith("text/event-stream")
+        ev = None
+        for line in r.iter_lines():
+            if line.startswith("event:"):
+                ev = line[6:].strip()
+            elif line.startswith("data:"):
+                events.append((ev, json.loads(line[5:])))
+    return events
+
+
+def test_evaluate_job_runs_in_worker_with_progress_and_sse(http, service):
+    job_id = submit(http, "evaluate", {"episodes": 2, "max_env_steps": 60})
+    events = sse(service.url, job_id)
+    kinds = [e for e, _ in events]
+    assert kinds[-1] == "end" and events[-1][1]["status"] == "succeeded"
+    progress = [d["progress"] for e, d in events if e == "job"]
+    assert progress == sorted(progress) and progress[-1] == 1.0
+    assert any(0 < p < 1 for p in progress), progress  # intermediate progress was visible
+    j = http.get(f"/v1/jobs/{job_id}").json()
+    m = j["metrics"]
+    assert j["status"] == "succeeded" and j["attempts"] == 1
+    assert m["episodes"] == 2 and m["env_steps"] == 120
+    for k in ("return_mean", "cost_mean", "cost_violation_rate", "safe_completion_rate"):
+        assert k in m
+    assert 0 <= m["cost_violation_rate"] <= 1 and len(m["per_episode"]) == 2
+    art = {a["name"]: a for a in j["artifacts"]}
+    body = http.get(f"/v1/jobs/{job_id}/artifacts/metrics.json")
+    assert body.status_code == 200 and json.loads(body.content)["episodes"] == 2
+    assert art["metrics.json"]["bytes"] == len(body.content)
+    assert job_id in [
+        x["id"] for x in http.get("/v1/jobs", params={"kind": "evaluate"}).json()["jobs"]
+    ]
+
+
+def test_cancel_running_and_queued_jobs(http):
+    running = submit(http, "evaluate", {"episodes": 5, "max_env_steps": 1000})
+    queued = submit(http, "evaluate", {"episodes": 1, "max_env_steps": 10})
+    j = wait(http, running, until=("running",))
+    r = http.post(f"/v1/jobs/{queued}/cancel")
+    assert r.status_code == 202 and r.json()["status"] == "cancelled"
+    r = http.post(f"/v1/jobs/{running}/cancel")
+    assert r.status_code == 202 and r.json()["cancel_requested"]
+    j = wait(http, running, timeout=30)
+    assert j["status"] == "cancelled" and j["finished"]
+    assert http.post(f"/v1/jobs/{running}/cancel").status_code == 409
+    assert http.get(f"/v1/jobs/{queued}").json()["status"] == "cancelled"
+
+
+def test_distill_job_writes_and_registers_a_checkpoint(http):
+    job_id = submit(
+        http, "distill", {"env_steps": 200, "updates": 3, "batch_size": 8, "seq_len": 4}
+    )
+    j = wait(http, job_id)
+    assert j["status"] == "succeeded", j["error"]
+    mid = j["metrics"]["model_id"]
+    assert j["metrics"]["updates"] == 3 and j["metrics"]["env_steps"] >= 200
+    m = http.get(f"/v1/models/{mid}").json()
+    assert m["source"] == f"job:{job_id}" and not m["active"]
+    assert m["manifest"]["metrics"]["value_set"] == "default"
+    r = http.post(f"/v1/models/{mid}/activate")
+    assert r.status_code == 200 and r.json()["loaded"]
+    assert (
+        http.post("/v1/plan", json={"observation": [0.0] * 60})
+        .json()["model_version"]
+        .startswith(mid)
+    )
+    assert http.post("/v1/models/bundled/activate").status_code == 200
+
+
+@pytest.mark.slow
+def test_evaluate_two_full_episodes(http):
+    job_id = submit(http, "evaluate", {"episodes": 2})
+    j = wait(http, job_id, timeout=1200)
+    assert j["status"] == "succeeded", j["error"]
+    assert j["metrics"]["env_steps"] == 2000 and j["metrics"]["full_episodes"]
+    print(json.dumps({k: v for k, v in j["metrics"].items() if k != "per_episode"}, indent=1))
+
+
+@pytest.mark.slow
+def test_train_job_quick_run(http):
+    job_id = submit(http, "train", {"preset": "quick", "final_eval_episodes": 1})
+    j = wait(http, job_id, timeout=1800)
+    assert j["status"] == "succeeded", j["error"]
+    assert http.get(f"/v1/models/{j['metrics']['model_id']}").status_code == 200
