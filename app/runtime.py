@@ -8,6 +8,7 @@ All methods here are synchronous and CPU-bound; routers call them from FastAPI's
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 import uuid
@@ -64,6 +65,16 @@ def model_version(model_id: str | None, manifest: Any) -> str:
     if model_id is None:
         return "none"
     return f"{model_id}/{getattr(manifest, 'name', '?')}@{getattr(manifest, 'created', '?')}"
+
+
+def _all_finite(x: Any) -> bool:
+    if isinstance(x, float):
+        return math.isfinite(x)
+    if isinstance(x, dict):
+        return all(_all_finite(v) for v in x.values())
+    if isinstance(x, list | tuple):
+        return all(_all_finite(v) for v in x)
+    return True
 
 
 class ModelRuntime:
@@ -179,6 +190,12 @@ class ModelRuntime:
         with self.lock, torch.no_grad():
             states = self.agent.joint.embed_states(x)  # [B, E], one batched call
             res = self.agent.scorer(states, ve.emb, ve.signs, ve.weights, ve.a, ve.threshold)
+        bad = ~torch.isfinite(res.raw) | ~torch.isfinite(res.cosines).all(-1)
+        if bool(bad.any()):
+            raise Invalid(
+                f"observations {bad.nonzero().flatten()[:10].tolist()} give non-finite scores:"
+                " values far outside the observation range"
+            )
         return res, ve
 
     def score(self, obs: np.ndarray, name: str) -> tuple[Any, ValueEmbeddings]:

@@ -5,16 +5,26 @@ from __future__ import annotations
 import datetime as dt
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
 OBS_DIM = 60
+OBS_BOUND = 1e6  # far beyond any sensor reading; larger values overflow float32 math
+
+
+def _utc(d: dt.datetime) -> dt.datetime:
+    """The database stores naive UTC; the API answers RFC 3339 with an offset."""
+    return d.replace(tzinfo=dt.timezone.utc) if d.tzinfo is None else d
+
+
+Timestamp = Annotated[dt.datetime, AfterValidator(_utc)]
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+ObsFloat = Annotated[float, Field(allow_inf_nan=False, ge=-OBS_BOUND, le=OBS_BOUND)]
 Observation = Annotated[
-    list[FiniteFloat],
+    list[ObsFloat],
     Field(
         min_length=OBS_DIM,
         max_length=OBS_DIM,
-        description="one SafetyPointGoal1-v0 observation: 60 finite floats",
+        description="one SafetyPointGoal1-v0 observation: 60 finite floats, |x| <= 1e6",
     ),
 ]
 Name = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")]
@@ -57,7 +67,7 @@ class ValueOut(BaseModel):
     polarity: Polarity
     weight: float
     value_set: str
-    created: dt.datetime
+    created: Timestamp
 
 
 class ValueSetCreate(BaseModel):
@@ -83,8 +93,8 @@ class ValueSetOut(BaseModel):
     a: float | None = Field(None, description="calibrated eq. 2 slope (None: model default)")
     threshold: float | None = None
     calibration: Calibration | None = None
-    created: dt.datetime
-    updated: dt.datetime
+    created: Timestamp
+    updated: Timestamp
 
 
 class CalibrateRequest(BaseModel):
@@ -179,7 +189,7 @@ class SessionOut(BaseModel):
     episode_return: float
     episode_cost: float
     model_version: str
-    created: dt.datetime
+    created: Timestamp
     expires_in_s: float
 
 
@@ -285,10 +295,10 @@ class JobOut(BaseModel):
     cancel_requested: bool
     attempts: int
     worker_id: str | None
-    created: dt.datetime
-    started: dt.datetime | None
-    finished: dt.datetime | None
-    heartbeat: dt.datetime | None
+    created: Timestamp
+    started: Timestamp | None
+    finished: Timestamp | None
+    heartbeat: Timestamp | None
 
 
 class JobList(BaseModel):
@@ -304,7 +314,7 @@ class ModelOut(BaseModel):
     active: bool
     loaded: bool = Field(description="the model this API process serves now")
     manifest: dict[str, Any]
-    created: dt.datetime
+    created: Timestamp
 
 
 class ModelList(BaseModel):
