@@ -116,35 +116,107 @@ def calibrate(raw: Tensor, aligned: Tensor, steps: int = 200) -> tuple[float, fl
     return a, threshold
 
 
+LIDAR_GROUPS = ((12, 28), (28, 44), (44, 60))  # goal, hazards, vase (DESIGN.md §2)
+
+
 class JointEmbedding(nn.Module):
     """Maps observations and value-text embeddings into one space (DESIGN.md §3).
 
     ``embed_states(obs [B, 60]) -> [B, E]`` and ``embed_values(text_emb [V, E]) -> [V, E]``; both
-    unit-norm. The value adapter is residual around the identity, so an untrained adapter leaves
-    the frozen text embedding unchanged.
+    unit-norm. Trained (``samil_core.joint_training``) so that ``cos(state, value)`` is high when
+    the state matches what the value text describes and low when it does not.
+
+    State path: the standardized observation plus, per lidar group, the distance to the closest
+    object (``3 * (1 - max bin)``, standardized), through an MLP with a low-rank last layer
+    (``hidden -> rank -> E``), so 10k states cost ~0.4 GMAC. Value path: a residual adapter over
+    the frozen text embedding (an untrained adapter is the identity).
     """
 
-    def __init__(self, obs_dim: int = 60, embed_dim: int = 384, hidden: int = 256) -> None:
+    def __init__(
+        self,
+        obs_dim: int = 60,
+        embed_dim: int = 384,
+        hidden: int = 128,
+        rank: int = 64,
+        adapter_hidden: int = 256,
+    ) -> None:
         super().__init__()
+        self.obs_dim, self.embed_dim = obs_dim, embed_dim
+        n_feat = len(LIDAR_GROUPS) if obs_dim >= LIDAR_GROUPS[-1][1] else 0
         self.obs_mean = nn.Parameter(torch.zeros(obs_dim), requires_grad=False)
         self.obs_std = nn.Parameter(torch.ones(obs_dim), requires_grad=False)
+        self.register_buffer("feat_mean", torch.zeros(n_feat))
+        self.register_buffer("feat_std", torch.ones(n_feat))
         self.state_encoder = nn.Sequential(
-            nn.Linear(obs_dim, hidden),
+            nn.Linear(obs_dim + n_feat, hidden),
             nn.LayerNorm(hidden),
             nn.SiLU(),
             nn.Linear(hidden, hidden),
             nn.SiLU(),
-            nn.Linear(hidden, embed_dim),
+            nn.Linear(hidden, rank),
+            nn.Linear(rank, embed_dim),
         )
         self.value_adapter = nn.Sequential(
-            nn.Linear(embed_dim, hidden), nn.SiLU(), nn.Linear(hidden, embed_dim)
+            nn.Linear(embed_dim, adapter_hidden), nn.SiLU(), nn.Linear(adapter_hidden, embed_dim)
         )
         nn.init.zeros_(self.value_adapter[-1].weight)
         nn.init.zeros_(self.value_adapter[-1].bias)
+        self._register_load_state_dict_pre_hook(self._legacy_hook)
+
+    def lidar_features(self, obs: Tensor) -> Tensor:
+        """``obs [B, 60]`` -> distance to the closest goal / hazard / vase, metres ``[B, 3]``."""
+        if self.feat_mean.numel() == 0:
+            return obs[:, :0]
+        return torch.stack([3.0 * (1.0 - obs[:, a:b].amax(-1)) for a, b in LIDAR_GROUPS], -1)
+
+    @torch.no_grad()
+    def fit_normalization(self, obs: Tensor) -> JointEmbedding:
+        """Fit input statistics on observations ``[N, obs_dim]``."""
+        obs = torch.as_tensor(obs, dtype=torch.float32)
+        self.obs_mean.copy_(obs.mean(0))
+        self.obs_std.copy_(obs.std(0).clamp_min(1e-3))
+        f = self.lidar_features(obs)
+        if f.shape[1]:
+            self.feat_mean.copy_(f.mean(0))
+            self.feat_std.copy_(f.std(0).clamp_min(1e-3))
+        return self
 
     def embed_states(self, obs: Tensor) -> Tensor:
+        """``[B, obs_dim] -> [B, E]`` unit-norm."""
+        if obs.dim() != 2 or obs.shape[1] != self.obs_dim:
+            raise ValueError(f"observations must be [B, {self.obs_dim}], got {tuple(obs.shape)}")
         x = (obs - self.obs_mean) / self.obs_std
-        return F.normalize(self.state_encoder(x), dim=-1)
+        f = (self.lidar_features(obs) - self.feat_mean) / self.feat_std
+        return F.normalize(self.state_encoder(torch.cat([x, f], -1)), dim=-1)
 
     def embed_values(self, text_emb: Tensor) -> Tensor:
+        """Frozen text embeddings ``[V, E]`` -> joint space ``[V, E]`` unit-norm."""
+        if text_emb.dim() != 2 or text_emb.shape[1] != self.embed_dim:
+            raise ValueError(f"text embeddings must be [V, {self.embed_dim}]")
         return F.normalize(text_emb + self.value_adapter(text_emb), dim=-1)
+
+    def _legacy_hook(self, state_dict: dict, prefix: str, *args: object, **kwargs: object) -> None:
+        """Accept checkpoints written before the joint embedding was trained.
+
+        Those (``models/samil`` before issue 3) hold an untrained joint part of another layout;
+        their joint weights carry no information, so they are replaced by this module's own
+        (freshly initialised) ones with a warning. Load trained weights with
+        ``samil_core.joint_training.load_joint``.
+        """
+        own = self.state_dict()
+        keys = [k for k in state_dict if k.startswith(prefix)]
+        theirs = {k[len(prefix) :]: state_dict[k] for k in keys}
+        compatible = set(theirs) == set(own) and all(theirs[k].shape == own[k].shape for k in own)
+        if compatible:
+            return
+        import warnings
+
+        warnings.warn(
+            "checkpoint holds a joint embedding of an older layout (untrained); keeping a fresh "
+            "one — load trained weights with samil_core.joint_training.load_joint",
+            stacklevel=2,
+        )
+        for k in keys:
+            del state_dict[k]
+        for k, v in own.items():
+            state_dict[prefix + k] = v
