@@ -297,10 +297,6 @@ class PPOHooks:
 # --------------------------------------------------------------------------------------------
 
 
-def _l2(module: nn.Module) -> Tensor:
-    return sum((p**2).sum() for n, p in module.named_parameters() if "weight" in n)
-
-
 def _gaussian_kl(mu0: Tensor, log_std0: Tensor, mu1: Tensor, log_std1: Tensor) -> Tensor:
     """Mean over ``[B]`` of ``KL(N0 || N1)`` summed over action dims."""
     var0, var1 = (2 * log_std0).exp(), (2 * log_std1).exp()
@@ -329,12 +325,16 @@ def train(args: PPOArgs, hooks: PPOHooks | None = None) -> dict[str, Any]:
     rms = RunningMeanStd(OBS_DIM, args.obs_clip)
     # One Adam over three parameter groups (actor, critic, cost critic): the same as three
     # separate Adams since the losses touch disjoint parameters, with one backward per minibatch.
+    # The critics' L2 penalty ``critic_norm_coef * sum(p**2)`` (all critic parameters, as in
+    # OmniSafe) enters as its gradient ``2 * coef * p`` through Adam's ``weight_decay`` (added
+    # after grad clipping rather than before; the same unless the clip at 40 binds).
     pi_params = [*ac.actor.parameters(), ac.log_std]
+    wd = 2.0 * args.critic_norm_coef
     opt = torch.optim.Adam(
         [
             {"params": pi_params, "lr": args.actor_lr},
-            {"params": list(ac.critic.parameters()), "lr": args.critic_lr},
-            {"params": list(ac.cost_critic.parameters()), "lr": args.critic_lr},
+            {"params": list(ac.critic.parameters()), "lr": args.critic_lr, "weight_decay": wd},
+            {"params": list(ac.cost_critic.parameters()), "lr": args.critic_lr, "weight_decay": wd},
         ]
     )
     lagrange = Lagrange(args.cost_limit, args.lagrangian_init, args.lambda_lr)
@@ -418,6 +418,7 @@ def train(args: PPOArgs, hooks: PPOHooks | None = None) -> dict[str, Any]:
             bar.update(1)
             if curve is not None and t < N - 1 and curve.due(global_step):  # mid-epoch rows
                 curve.log(global_step, hooks.eval_policy(ac, rms), lagrange=lagrange.value)
+        rollout_s = time.time() - t_epoch
         # ---- advantages ---------------------------------------------------------------------
         buf_nv[:-1] = np.where(buf_done[:-1], buf_nv[:-1], buf_v[1:])
         buf_nvc[:-1] = np.where(buf_done[:-1], buf_nvc[:-1], buf_vc[1:])
@@ -436,7 +437,7 @@ def train(args: PPOArgs, hooks: PPOHooks | None = None) -> dict[str, Any]:
         b_logp, b_adv = torch.as_tensor(buf_logp), torch.as_tensor(adv)
         b_ret, b_cret = torch.as_tensor(ret), torch.as_tensor(cret)
         b_mu, old_log_std = torch.as_tensor(buf_mu), ac.log_std.detach().clone()
-        iters, kl = 0, 0.0
+        iters, kl, t_update = 0, 0.0, time.time()
         for _ in range(args.update_iters):
             perm = torch.randperm(N)
             for s in range(0, N, args.minibatch_size):
@@ -447,10 +448,9 @@ def train(args: PPOArgs, hooks: PPOHooks | None = None) -> dict[str, Any]:
                 pi_loss = -torch.min(ratio * b_adv[mb], clipped * b_adv[mb]).mean()
                 pi_loss = pi_loss - args.ent_coef * d.entropy().sum(-1).mean()
                 v_loss = ((ac.value(b_obs[mb]) - b_ret[mb]) ** 2).mean()
-                loss = pi_loss + v_loss + args.critic_norm_coef * _l2(ac.critic)
+                loss = pi_loss + v_loss
                 if args.use_lagrangian:
-                    c_loss = ((ac.cost_value(b_obs[mb]) - b_cret[mb]) ** 2).mean()
-                    loss = loss + c_loss + args.critic_norm_coef * _l2(ac.cost_critic)
+                    loss = loss + ((ac.cost_value(b_obs[mb]) - b_cret[mb]) ** 2).mean()
                 opt.zero_grad()
                 loss.backward()
                 nn.utils.clip_grad_norm_(pi_params, args.max_grad_norm)
@@ -476,6 +476,8 @@ def train(args: PPOArgs, hooks: PPOHooks | None = None) -> dict[str, Any]:
             "update_iters": iters,
             "kl": kl,
             "std": [float(x) for x in ac.log_std.detach().exp()],
+            "rollout_s": round(rollout_s, 2),
+            "update_s": round(time.time() - t_update, 2),
             "epoch_s": round(time.time() - t_epoch, 2),
             "wall_s": round(time.time() - t_start, 2),
             **extra,
