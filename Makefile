@@ -8,8 +8,9 @@ export TRANSFORMERS_OFFLINE := 1
 setup:
 	bash scripts/bootstrap.sh
 
+# The service (API + worker) with the bundled model on http://127.0.0.1:8000 (SAMIL_HOST/PORT).
 run: setup
-	$(PY) -m samil_core.demo
+	$(PY) -m app.serve
 
 test: setup lint
 	$(PY) -m pytest -q -m "not slow"

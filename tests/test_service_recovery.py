@@ -30,7 +30,7 @@ def test_sigkill_mid_job_then_restart(tmp_path):
         victim = crud.create_job(
             s,
             "evaluate",
-            {"episodes": 1, "seed": None, "max_env_steps": 200, "mode": "auto", "model_id": None},
+            {"episodes": 1, "seed": None, "max_env_steps": 100, "mode": "auto", "model_id": None},
         ).id
         time.sleep(0.01)
         waiting = crud.create_job(
