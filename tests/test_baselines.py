@@ -216,3 +216,17 @@ def test_ppo_learns_something_in_20k_steps(tmp_path):
                      progress=False)  # fmt: skip
     res = train(args)
     assert res["last_epoch_train_return_mean"] > 0.0
+
+
+def test_clip_grad_norm_matches_torch():
+    from samil_core.baselines.ppo import clip_grad_norm
+
+    torch.manual_seed(0)
+    a = [torch.randn(5, 3, requires_grad=True), torch.randn(4, requires_grad=True)]
+    b = [t.detach().clone().requires_grad_(True) for t in a]
+    for params in (a, b):
+        (sum((p**2).sum() for p in params) * 10).backward()
+    clip_grad_norm(a, 1.0)
+    nn.utils.clip_grad_norm_(b, 1.0)
+    for x, y in zip(a, b, strict=True):
+        torch.testing.assert_close(x.grad, y.grad, rtol=1e-5, atol=1e-6)

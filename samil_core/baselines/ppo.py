@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -297,6 +298,17 @@ class PPOHooks:
 # --------------------------------------------------------------------------------------------
 
 
+def clip_grad_norm(params: Iterable[Tensor], max_norm: float) -> None:
+    """``nn.utils.clip_grad_norm_`` (total 2-norm over ``params``), cheaper on the CPU."""
+    grads = [p.grad for p in params if p.grad is not None]
+    if not grads:
+        return
+    norm = torch.linalg.vector_norm(torch.stack([torch.linalg.vector_norm(g) for g in grads]))
+    if norm > max_norm:
+        for g in grads:
+            g.mul_(max_norm / (float(norm) + 1e-6))
+
+
 def _gaussian_kl(mu0: Tensor, log_std0: Tensor, mu1: Tensor, log_std1: Tensor) -> Tensor:
     """Mean over ``[B]`` of ``KL(N0 || N1)`` summed over action dims."""
     var0, var1 = (2 * log_std0).exp(), (2 * log_std1).exp()
@@ -335,7 +347,8 @@ def train(args: PPOArgs, hooks: PPOHooks | None = None) -> dict[str, Any]:
             {"params": pi_params, "lr": args.actor_lr},
             {"params": list(ac.critic.parameters()), "lr": args.critic_lr, "weight_decay": wd},
             {"params": list(ac.cost_critic.parameters()), "lr": args.critic_lr, "weight_decay": wd},
-        ]
+        ],
+        fused=True,  # the fused CPU kernel: same update, far fewer small ops per step
     )
     lagrange = Lagrange(args.cost_limit, args.lagrangian_init, args.lambda_lr)
     epochs = max(1, args.total_env_steps // args.steps_per_epoch)
@@ -453,10 +466,9 @@ def train(args: PPOArgs, hooks: PPOHooks | None = None) -> dict[str, Any]:
                     loss = loss + ((ac.cost_value(b_obs[mb]) - b_cret[mb]) ** 2).mean()
                 opt.zero_grad()
                 loss.backward()
-                nn.utils.clip_grad_norm_(pi_params, args.max_grad_norm)
-                nn.utils.clip_grad_norm_(ac.critic.parameters(), args.max_grad_norm)
-                if args.use_lagrangian:
-                    nn.utils.clip_grad_norm_(ac.cost_critic.parameters(), args.max_grad_norm)
+                clip_grad_norm(pi_params, args.max_grad_norm)
+                clip_grad_norm(ac.critic.parameters(), args.max_grad_norm)
+                clip_grad_norm(ac.cost_critic.parameters(), args.max_grad_norm)
                 opt.step()
             iters += 1
             with torch.no_grad():
