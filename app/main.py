@@ -22,6 +22,7 @@ from app.errors import ServiceError
 from app.middleware import BodySizeLimit
 from app.routers import health, jobs, models, scoring, sessions, values
 from app.runtime import ModelRuntime
+from app.schemas import ScoreRequest
 from app.settings import Settings, get_settings
 
 VERSION = "1.0.0"
@@ -84,6 +85,23 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     for r in (health, values, scoring, sessions, jobs, models):
         app.include_router(r.router)
+    default_openapi = app.openapi
+
+    def openapi() -> dict[str, Any]:
+        """Add the body models of routes that parse their body themselves (``/v1/score``)."""
+        if app.openapi_schema:
+            return app.openapi_schema
+        schema = default_openapi()
+        comps = schema.setdefault("components", {}).setdefault("schemas", {})
+        for model in (ScoreRequest,):
+            js = model.model_json_schema(ref_template="#/components/schemas/{model}")
+            for name, sub in js.pop("$defs", {}).items():
+                comps.setdefault(name, sub)
+            comps.setdefault(model.__name__, js)
+        app.openapi_schema = schema
+        return schema
+
+    app.openapi = openapi
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
     logging.getLogger("samil").setLevel(logging.INFO)
     return app

@@ -4,15 +4,19 @@ from __future__ import annotations
 
 import time
 
+import anyio
 import numpy as np
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import Response
+from pydantic import ValidationError
 
 from app import schemas
 from app.convert import plan_out, state_scores
 from app.deps import RuntimeDep, WriteAccess
 from app.errors import ServiceError
 from app.routers import WRITE, problems
+from app.runtime import ModelRuntime
 
 router = APIRouter(prefix="/v1", tags=["alignment and planning"])
 
@@ -21,14 +25,13 @@ class BatchTooLarge(ServiceError):
     status_code = 413
 
 
-@router.post(
-    "/score",
-    response_model=schemas.ScoreResponse,
-    dependencies=[WriteAccess],
-    responses=problems(*WRITE, 404, 409, 503),
-)
-def score(body: schemas.ScoreRequest, rt: RuntimeDep) -> Response:
-    """Alignment score ``A(s, V)`` (eq. 2) of every observation under a value set."""
+def _score(raw: bytes, rt: ModelRuntime) -> Response:
+    try:  # pydantic-core parses JSON ~3x faster than json.loads for 600k floats
+        body = schemas.ScoreRequest.model_validate_json(raw)
+    except ValidationError as e:
+        raise RequestValidationError(
+            [{**err, "loc": ("body", *err["loc"])} for err in e.errors()]
+        ) from None
     rt.require_ready()
     n = len(body.observations)
     if n > rt.settings.max_batch:
@@ -47,6 +50,27 @@ def score(body: schemas.ScoreRequest, rt: RuntimeDep) -> Response:
     )
     # serialised by pydantic-core directly: ~10x faster than the generic encoder for 10k rows
     return Response(out.model_dump_json(), media_type="application/json")
+
+
+@router.post(
+    "/score",
+    response_model=schemas.ScoreResponse,
+    dependencies=[WriteAccess],
+    responses=problems(*WRITE, 404, 409, 503),
+    openapi_extra={
+        "requestBody": {
+            "required": True,
+            "content": {
+                "application/json": {"schema": {"$ref": "#/components/schemas/ScoreRequest"}}
+            },
+        }
+    },
+)
+async def score(request: Request, rt: RuntimeDep) -> Response:
+    """Alignment score ``A(s, V)`` (eq. 2) of every observation under a value set. The body is
+    a ``ScoreRequest``; parsing, validation and scoring run in the threadpool."""
+    raw = await request.body()
+    return await anyio.to_thread.run_sync(_score, raw, rt)
 
 
 @router.post(
