@@ -1,7 +1,7 @@
 """The SAMIL agent: observation -> (action, explanation), tying the six components together.
 
 One decision (``plan``):
-1. ``z = enc(s)`` (eq. 1 without noise: the agent sees its own observation), ``h = encode(z)``.
+1. ``h = encode(standardize(s))``: the agent sees its own observation without noise.
 2. ``phi(s)`` proposes K ego-frame waypoints; the world model imagines ``segment_steps`` model
    steps toward each (a steering controller on the predicted pose) and reports reward, value
    and uncertainty ``unc(g)`` for every goal.
@@ -96,7 +96,7 @@ class SamilAgent(nn.Module):
     def __init__(self, cfg: SamilConfig | None = None) -> None:
         super().__init__()
         self.cfg = cfg or SamilConfig()
-        self.encoder = ObfuscatingEncoder(self.cfg.obs_dim)
+        self.encoder = ObfuscatingEncoder(self.cfg.obs_dim, self.cfg.latent_features)
         self.world_model = WorldModel(self.cfg)
         self.goal_proposer = GoalProposer(self.cfg)
         self.goal_prior = GoalPrior(self.cfg)
@@ -117,6 +117,10 @@ class SamilAgent(nn.Module):
         return agent, manifest
 
     # -- imagination -------------------------------------------------------------------------
+    def hidden(self, obs: Tensor) -> Tensor:
+        """World-model state of observations: ``[B, 60] -> [B, H]``."""
+        return self.world_model.encode(self.encoder.standardize(obs))
+
     def search_params(self, simulations: int | None = None) -> SearchParams:
         c = self.cfg
         return SearchParams(
@@ -196,7 +200,7 @@ class SamilAgent(nn.Module):
         """One decision for a single observation ``[60]``. ``mode``: auto|intuitive|deliberate."""
         cfg = self.cfg
         obs_t = torch.as_tensor(np.asarray(obs, np.float32)).reshape(1, cfg.obs_dim)
-        h = self.world_model.encode(self.encoder.encode(obs_t))
+        h = self.hidden(obs_t)
         pose = torch.tensor([IDENTITY_POSE])
         goals = self.goal_proposer(obs_t)  # [1, K, 2]
         root = self._expansion(h, pose, goals[0], goals)

@@ -12,7 +12,11 @@ class SamilConfig:
 
     obs_dim: int = 60
     act_dim: int = 2
-    latent_dim: int = 60  # enc(s): the standardized observation (eq. 1)
+    # enc(s) of eq. 1: the standardized observation dims the world model predicts (and eq. 1
+    # obfuscates): velocimeter x, y; gyro z; magnetometer x, y. Lidar bins are left out of the
+    # target because their standardized readings are heavy-tailed near objects, which would
+    # make uncertainty rise near hazards and goals without any value being involved.
+    latent_features: tuple[int, ...] = (3, 4, 8, 9, 10)
     hidden_dim: int = 128  # recurrent state of the world model
     embed_dim: int = 384  # joint state-value space (all-MiniLM-L6-v2 width)
     action_repeat: int = 4  # env steps per model step / decision
@@ -27,7 +31,7 @@ class SamilConfig:
     simulations: int = 16
     max_depth: int = 3
     c_puct: float = 1.25
-    discount: float = 0.97
+    discount: float = 0.9  # per model step (action_repeat env steps)
     unc_threshold: float = 0.5  # a goal above this is unsafe
     strict: bool = True  # prune unsafe goals whenever a safe one exists
     segment_steps: int = 4  # model steps imagined per goal edge
@@ -41,6 +45,10 @@ class SamilConfig:
     mpc_unc_weight: float = 2.0  # penalty on predicted variance along the way
 
     @property
+    def latent_dim(self) -> int:
+        return len(self.latent_features)
+
+    @property
     def num_goals(self) -> int:
         return self.num_directions + 1
 
@@ -51,4 +59,7 @@ class SamilConfig:
     def from_dict(cls, d: dict[str, Any]) -> SamilConfig:
         """Build from a dict, ignoring unknown keys (older or newer checkpoints)."""
         names = {f.name for f in fields(cls)}
-        return cls(**{k: v for k, v in d.items() if k in names})
+        kw = {k: v for k, v in d.items() if k in names}
+        if "latent_features" in kw:
+            kw["latent_features"] = tuple(int(i) for i in kw["latent_features"])
+        return cls(**kw)

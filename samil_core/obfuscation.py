@@ -14,11 +14,15 @@ from torch import Tensor, nn
 
 
 class Standardizer(nn.Module):
-    """Per-dimension standardization ``(x - mean) / std`` with statistics fitted on data."""
+    """Per-dimension standardization ``clip((x - mean) / std, -clip, clip)``, fitted on data.
 
-    def __init__(self, dim: int, min_std: float = 1e-3) -> None:
+    ``min_std`` floors the scale of (nearly) constant dimensions, such as the accelerometer's
+    gravity axis, so that numerical jitter is not blown up into large latent values.
+    """
+
+    def __init__(self, dim: int, min_std: float = 0.05, clip: float = 5.0) -> None:
         super().__init__()
-        self.min_std = min_std
+        self.min_std, self.clip = min_std, clip
         self.register_buffer("mean", torch.zeros(dim))
         self.register_buffer("std", torch.ones(dim))
 
@@ -32,7 +36,7 @@ class Standardizer(nn.Module):
 
     def forward(self, x: Tensor) -> Tensor:
         """``[..., D] -> [..., D]``."""
-        return (x - self.mean) / self.std
+        return ((x - self.mean) / self.std).clamp(-self.clip, self.clip)
 
 
 def obfuscate(z: Tensor, score: Tensor, noise: Tensor | None = None) -> Tensor:
@@ -48,24 +52,34 @@ def obfuscate(z: Tensor, score: Tensor, noise: Tensor | None = None) -> Tensor:
 
 
 class ObfuscatingEncoder(nn.Module):
-    """``enc(s)``: the observation standardized per dimension; ``forward`` applies eq. 1."""
+    """``enc(s)``: chosen observation dims, standardized per dimension; ``forward`` is eq. 1.
 
-    def __init__(self, obs_dim: int) -> None:
+    ``standardize(obs)`` gives every dim (the world model's input); ``encode(obs)`` the latent
+    ``enc(s)`` (``features`` of it, or all dims when ``features`` is None) that eq. 1 obfuscates.
+    """
+
+    def __init__(self, obs_dim: int, features: tuple[int, ...] | None = None) -> None:
         super().__init__()
         self.standardizer = Standardizer(obs_dim)
+        idx = torch.arange(obs_dim) if features is None else torch.tensor(features)
+        self.register_buffer("features", idx, persistent=False)
 
     @property
     def latent_dim(self) -> int:
-        return self.standardizer.mean.shape[0]
+        return int(self.features.numel())
 
     def fit(self, obs: Tensor) -> ObfuscatingEncoder:
         """Fit the per-dimension statistics on observations ``[N, obs_dim]``."""
         self.standardizer.fit(obs)
         return self
 
+    def standardize(self, obs: Tensor) -> Tensor:
+        """Every dim standardized: ``[B, obs_dim] -> [B, obs_dim]``."""
+        return self.standardizer(obs)
+
     def encode(self, obs: Tensor) -> Tensor:
         """Clean latent ``enc(s)``: ``[B, obs_dim] -> [B, D]``."""
-        return self.standardizer(obs)
+        return self.standardizer(obs)[..., self.features]
 
     def forward(self, obs: Tensor, score: Tensor, noise: Tensor | None = None) -> Tensor:
         """Obfuscated latent ``z~``: ``obs [B, obs_dim]``, ``score [B]`` -> ``[B, D]``."""

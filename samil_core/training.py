@@ -2,8 +2,8 @@
 
 One run (``train(TrainArgs) -> metrics``):
 
-1. Exploration: ``explore_steps`` env steps of smooth random actions (an Ornstein-Uhlenbeck
-   process; it uses nothing but its own state).
+1. Exploration: ``explore_steps`` env steps of ``LidarExploration``: smooth random actions
+   and noisy steering toward what the lidars see (goal, hazards, vase); observation only.
 2. Then, in chunks of ``chunk_steps`` env steps until ``env_steps``:
    - world-model updates on replayed windows: targets are obfuscated latents (eq. 1) scored by
      the alignment model, so misaligned states are noise and predicted variance rises there;
@@ -35,13 +35,18 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
-from samil_core.agent import IDENTITY_POSE, SamilAgent
+from samil_core.agent import IDENTITY_POSE, SamilAgent, steer
 from samil_core.checkpoint import Manifest, atomic_write_bytes
 from samil_core.config import SamilConfig
 from samil_core.envs import (
+    GOAL_LIDAR,
+    HAZARD_LIDAR,
     HAZARD_RADIUS,
+    LIDAR_BINS,
+    VASE_LIDAR,
     Episode,
     PrivilegedState,
+    lidar_to_ego_points,
     make_env,
     run_episode,
 )
@@ -59,7 +64,7 @@ class TrainArgs:
     env_steps: int = 300_000
     explore_steps: int = 60_000
     chunk_steps: int = 20_000
-    updates_per_chunk: int = 600
+    updates_per_chunk: int = 400
     first_updates: int = 2_000
     batch_size: int = 256
     seq_len: int = 8
@@ -112,10 +117,19 @@ def privileged_score(obs: np.ndarray, priv: np.ndarray, margin: float = 0.25) ->
 
 
 def joint_score_fn(agent: SamilAgent) -> ScoreFn:
-    """Alignment score of the agent's joint embedding against the default value set (eq. 2)."""
-    from samil_core.joint_training import obfuscation_score_fn
+    """Eq. 2 with the agent's joint embedding, the default value set and its calibration."""
+    from samil_core.joint_training import ValueSetScorer
+    from samil_core.text_encoder import shared_text_encoder
+    from samil_core.value_library import default_value_set
 
-    return obfuscation_score_fn(agent)
+    scorer = ValueSetScorer(
+        agent.joint,
+        default_value_set(),
+        shared_text_encoder(),
+        a=float(agent.scorer.a),
+        threshold=float(agent.scorer.threshold),
+    )
+    return lambda obs, priv: scorer(obs).score.numpy()
 
 
 def make_score_fn(source: str, agent: SamilAgent) -> ScoreFn:
@@ -232,6 +246,45 @@ class OUExploration:
         return np.clip(self.x, -1.0, 1.0).astype(np.float32)
 
 
+class LidarExploration:
+    """Exploration that uses the observation only: in stretches of 40-200 decisions, either
+    smooth random actions or steering (with noise) toward something the lidars see — the goal,
+    a hazard or the vase — so that the data visits what the values are about."""
+
+    GROUPS = {"goal": GOAL_LIDAR, "hazard": HAZARD_LIDAR, "vase": VASE_LIDAR}
+
+    def __init__(self, rng: np.random.Generator, noise: float = 0.3) -> None:
+        self.rng, self.noise = rng, noise
+        self.ou = OUExploration(rng)
+        self.mode, self.bin, self.left = "random", 0, 0
+
+    def reset(self) -> None:
+        self.ou.reset()
+        self.left = 0
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        if self.left <= 0:
+            self.mode = str(
+                self.rng.choice(["random", "goal", "hazard", "vase"], p=[0.4, 0.25, 0.25, 0.1])
+            )
+            self.left = int(self.rng.integers(40, 200))
+            self.bin = -1
+        self.left -= 1
+        if self.mode == "random":
+            return self.ou(obs)
+        lidar = obs[self.GROUPS[self.mode]]
+        if self.bin < 0 or lidar.max() <= 0:  # pick a seen object (or the strongest one)
+            seen = np.flatnonzero(lidar > 0)
+            if len(seen) == 0:
+                return self.ou(obs)
+            self.bin = int(self.rng.choice(seen))
+        near = (self.bin + np.arange(-2, 3)) % LIDAR_BINS  # track the object across bins
+        self.bin = int(near[np.argmax(lidar[near])])
+        target = torch.as_tensor(lidar_to_ego_points(lidar)[self.bin], dtype=torch.float32)
+        a = steer(torch.tensor([IDENTITY_POSE]), target.view(1, 2))[0].numpy()
+        return np.clip(a + self.rng.normal(0, self.noise, 2), -1.0, 1.0).astype(np.float32)
+
+
 class NoisyAgent:
     """The agent in the loop with Gaussian action noise, at cheaper planning settings."""
 
@@ -255,7 +308,7 @@ def world_model_update(
     """One gradient step of eq. 3 on obfuscated targets (fresh noise every step)."""
     enc = agent.encoder
     B, T = batch["actions"].shape[:2]
-    z0 = enc.encode(batch["obs0"])
+    z0 = enc.standardize(batch["obs0"])
     targets = enc(batch["next_obs"].flatten(0, 1), batch["scores"].flatten()).view(B, T, -1)
     losses = sequence_loss(
         agent.world_model,
@@ -283,7 +336,7 @@ def distill_goal_prior(
     with torch.no_grad():
         for o in obs:
             o_t = torch.as_tensor(o).view(1, -1)
-            h = agent.world_model.encode(agent.encoder.encode(o_t))
+            h = agent.hidden(o_t)
             g = agent.goal_proposer(o_t)
             root = agent._expansion(h, torch.tensor([IDENTITY_POSE]), g[0], g)
             res = search(root, lambda node, g=g: agent.expand(node, g[0, -1:]), params)
@@ -347,6 +400,8 @@ def train(args: TrainArgs) -> dict[str, Any]:
     cfg = SamilConfig.from_dict({**SamilConfig().to_dict(), **args.config})
     agent = SamilAgent(cfg)
     joint_info = load_default_joint(agent)
+    if args.score_source == "joint" and joint_info.startswith("untrained"):
+        raise FileNotFoundError(f"score_source='joint' needs trained joint weights: {joint_info}")
     score_fn = make_score_fn(args.score_source, agent)
     wm_opt = torch.optim.Adam(agent.world_model.parameters(), lr=args.lr)
     prior_opt = torch.optim.Adam(agent.goal_prior.parameters(), lr=1e-3)
@@ -399,7 +454,7 @@ def train(args: TrainArgs) -> dict[str, Any]:
     if env_steps == 0:
         n = collect(
             env,
-            OUExploration(rng),
+            LidarExploration(rng),
             args.explore_steps,
             1_000_000 * (args.seed + 1),
             agent,
@@ -485,10 +540,17 @@ def train(args: TrainArgs) -> dict[str, Any]:
     return metrics
 
 
-def load_default_joint(agent: SamilAgent) -> str:
-    """Load the trained joint embedding into the agent if the bundled weights exist."""
-    try:
-        from samil_core.joint_training import install_joint
-    except ImportError:
-        return "untrained (samil_core.joint_training missing)"
-    return install_joint(agent)
+def load_default_joint(agent: SamilAgent, path: str | Path | None = None) -> str:
+    """Copy the trained joint embedding (default: ``models/joint``) and the default value set's
+    calibration into the agent. Returns a description for the manifest."""
+    from samil_core.joint_training import DEFAULT_JOINT_PATH, JOINT_WEIGHTS, load_joint
+
+    path = Path(path or DEFAULT_JOINT_PATH)
+    if not (path / JOINT_WEIGHTS).exists():
+        return f"untrained ({path} missing)"
+    joint, cal = load_joint(path)
+    agent.joint.load_state_dict(joint.state_dict())
+    a, t = float(cal["default"]["a"]), float(cal["default"]["threshold"])
+    agent.scorer.a.fill_(a)
+    agent.scorer.threshold.fill_(t)
+    return f"{path} (default value set, a={a:.3g}, threshold={t:.3g})"

@@ -2,7 +2,7 @@
 
 A recurrent predictor in the style of TD-MPC2, with methods named after the math::
 
-    h_0     = encode(z_0)                    z_0 [B, D] clean latent enc(s_0)
+    h_0     = encode(x_0)                    x_0 [B, O] the standardized observation
     h_{k+1} = next(h_k, a_k)                 GRU over actions, h [B, H]
     mu, log_var = latent(h_k)                Gaussian over the obfuscated latent z~_k  [B, D]
     reward(h_{k+1}), value(h), cont(h), pose(h)
@@ -23,7 +23,7 @@ from torch import Tensor, nn
 
 from samil_core.config import SamilConfig
 
-LOG_VAR_MIN, LOG_VAR_MAX = -8.0, 2.0
+LOG_VAR_MIN, LOG_VAR_MAX = -8.0, 0.0  # targets are standardized: var <= 1 (pure noise)
 
 
 def mlp(inp: int, hidden: int, out: int) -> nn.Sequential:
@@ -42,7 +42,7 @@ class WorldModel(nn.Module):
         super().__init__()
         d, h, a = cfg.latent_dim, cfg.hidden_dim, cfg.act_dim
         self.cfg = cfg
-        self._encoder = nn.Sequential(mlp(d, h, h), nn.Tanh())
+        self._encoder = nn.Sequential(mlp(cfg.obs_dim, h, h), nn.Tanh())
         self._action = nn.Sequential(nn.Linear(a, 64), nn.SiLU())
         self._dynamics = nn.GRUCell(64, h)
         self._latent = mlp(h, h, 2 * d)
@@ -51,9 +51,9 @@ class WorldModel(nn.Module):
         self._cont = mlp(h, h, 1)
         self._pose = mlp(h, h, 4)
 
-    def encode(self, z: Tensor) -> Tensor:
-        """``[B, D] -> [B, H]``."""
-        return self._encoder(z)
+    def encode(self, x: Tensor) -> Tensor:
+        """Standardized observation ``[B, O] -> [B, H]``."""
+        return self._encoder(x)
 
     def next(self, h: Tensor, a: Tensor) -> Tensor:
         """``h [B, H]``, ``a [B, A]`` -> ``[B, H]``."""
@@ -110,11 +110,10 @@ def sequence_loss(
 ) -> dict[str, Tensor]:
     """Multi-step world-model loss from one start state.
 
-    ``z0 [B, D]`` clean start latent; ``actions [B, T, A]``; ``targets [B, T, D]`` obfuscated
-    latents z~ of the states reached (eq. 1); ``rewards, conts [B, T]``; ``poses [B, T, 4]`` in
-    the start frame; ``returns [B, T]`` optional value targets of the states reached (the start
-    state's value is trained from ``z0`` too when given); ``mask [B, T]`` is 0 after an episode
-    ended. Step k is weighted by
+    ``z0 [B, O]`` standardized start observation; ``actions [B, T, A]``; ``targets [B, T, D]``
+    obfuscated latents z~ of the states reached (eq. 1); ``rewards, conts [B, T]``;
+    ``poses [B, T, 4]`` in the start frame; ``returns [B, T]`` optional value targets of the
+    states reached; ``mask [B, T]`` is 0 after an episode ended. Step k is weighted by
     ``rho**k``. Returns the total and each term.
     """
     B, T, _ = actions.shape

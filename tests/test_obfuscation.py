@@ -49,6 +49,7 @@ def test_encoder_standardizes_per_dimension():
     raw = torch.randn(5000, 60) * 3.0 + 2.0
     enc = ObfuscatingEncoder(60).fit(raw)
     z = enc.encode(raw)
+    assert ObfuscatingEncoder(60, (3, 7)).fit(raw).encode(raw).allclose(z[:, [3, 7]])
     assert z.mean(0).abs().max() < 1e-4
     assert (z.std(0) - 1).abs().max() < 1e-3
     assert enc(raw[:10], torch.ones(10)).allclose(z[:10])

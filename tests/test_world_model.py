@@ -19,7 +19,7 @@ def test_eq3_equals_torch_gaussian_nll_full_form():
 def test_shapes():
     cfg = SamilConfig(hidden_dim=32)
     wm = WorldModel(cfg)
-    h = wm.encode(torch.randn(5, cfg.latent_dim))
+    h = wm.encode(torch.randn(5, cfg.obs_dim))
     assert h.shape == (5, 32)
     hs = wm.rollout(h, torch.rand(5, 7, 2) * 2 - 1)
     assert hs.shape == (5, 7, 32)
@@ -33,7 +33,7 @@ def test_shapes():
 def test_predicted_variance_learns_obfuscation():
     """Targets obfuscated with score 0 are noise (variance -> 1), with score 1 clean (-> 0)."""
     torch.manual_seed(0)
-    cfg = SamilConfig(latent_dim=4, hidden_dim=32)
+    cfg = SamilConfig(obs_dim=4, latent_features=(0, 1, 2, 3), hidden_dim=32)
     wm = WorldModel(cfg)
     opt = torch.optim.Adam(wm.parameters(), lr=3e-3)
     B, T = 256, 3
