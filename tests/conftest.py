@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import atexit
 import os
 import signal
 import socket
@@ -45,6 +46,7 @@ class ServiceProcess:
         }
         self.api: subprocess.Popen | None = None
         self.workers: list[subprocess.Popen] = []
+        atexit.register(self.stop)  # also when a fixture's teardown is skipped
 
     def _spawn(self, args: list[str], name: str) -> subprocess.Popen:
         log = open(self.data_dir / f"{name}.log", "ab")
@@ -106,10 +108,12 @@ def service(tmp_path_factory: pytest.TempPathFactory):
         SAMIL_MAX_BATCH="2000",
         SAMIL_MAX_BODY_BYTES=str(4 * 1024 * 1024),
     )
-    svc.ready_s = svc.start_api()
-    svc.start_worker()
-    yield svc
-    svc.stop()
+    try:
+        svc.ready_s = svc.start_api()
+        svc.start_worker()
+        yield svc
+    finally:
+        svc.stop()
 
 
 @pytest.fixture()

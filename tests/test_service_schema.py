@@ -50,9 +50,11 @@ def test_schema_covers_the_v1_contract():
 @pytest.fixture(scope="module")
 def fuzz_schema(tmp_path_factory):
     svc = ServiceProcess(tmp_path_factory.mktemp("samil-fuzz"), SAMIL_MAX_SIMULATIONS="32")
-    svc.start_api()  # no worker: fuzzed jobs just stay queued
-    yield schemathesis.from_uri(f"{svc.url}/openapi.json", base_url=svc.url)
-    svc.stop()
+    try:
+        svc.start_api()  # no worker: fuzzed jobs just stay queued
+        yield schemathesis.from_uri(f"{svc.url}/openapi.json", base_url=svc.url)
+    finally:
+        svc.stop()
 
 
 schema = schemathesis.from_pytest_fixture("fuzz_schema")
