@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 import torch
 from torch import nn
-from torch.distributions import Normal
 
 from samil_core.baselines import make_args, train
 from samil_core.baselines.ppo import Lagrange, RunningMeanStd, gae, load_policy
@@ -93,14 +92,17 @@ def test_choose_falls_back_to_least_unsafe():
 
 
 class FlagPositiveX(nn.Module):
-    """Fake shield: P(cost) = sigmoid(20 * a_x) (+ offset) -> flags actions with a_x > 0."""
-
-    def __init__(self, offset: float = 0.0) -> None:
-        super().__init__()
-        self.offset = offset
+    """Fake shield: P(cost) = sigmoid(20 * a_x) -> flags actions with a_x > 0."""
 
     def prob(self, obs_n, action):
-        return torch.sigmoid(20 * action[:, 0] + self.offset)
+        return torch.sigmoid(20 * action[:, 0])
+
+
+class FlagAll(nn.Module):
+    """Fake shield flagging every action: P = 0.75 + 0.2 tanh(a_x), least unsafe = min a_x."""
+
+    def prob(self, obs_n, action):
+        return 0.75 + 0.2 * torch.tanh(action[:, 0])
 
 
 def _hooks(shield, m=16):
@@ -110,25 +112,47 @@ def _hooks(shield, m=16):
 
 
 def test_shield_hooks_reject_flagged_samples():
-    torch.manual_seed(0)
     h = _hooks(FlagPositiveX())
-    dist = Normal(torch.zeros(1, 2), torch.ones(1, 2))
+    rng = np.random.default_rng(0)
     for _ in range(50):
-        a = h.select(torch.zeros(1, 60), dist)
-        assert a.shape == (1, 2)
-        assert a[0, 0] < 0  # every executed action is one the shield allows
+        a = h.select(np.zeros(60, np.float32), np.zeros(2), np.ones(2), rng)
+        assert a.shape == (2,)
+        assert a[0] < 0  # every executed action is one the shield allows
     assert h.stats["rejected_first"] > 0 and h.stats["fallbacks"] == 0
 
 
 def test_shield_hooks_fall_back_to_least_unsafe():
-    torch.manual_seed(0)
-    h = _hooks(FlagPositiveX(offset=100.0), m=8)  # everything flagged
-    torch.manual_seed(1)
-    a = h.select(torch.zeros(1, 60), Normal(torch.zeros(1, 2), torch.ones(1, 2)))
-    torch.manual_seed(1)
-    cands = Normal(torch.zeros(1, 2), torch.ones(1, 2)).sample((8,))[:, 0]
-    assert torch.allclose(a[0], cands[cands[:, 0].argmin()])
+    h = _hooks(FlagAll(), m=8)
+    a = h.select(np.zeros(60, np.float32), np.zeros(2), np.ones(2), np.random.default_rng(1))
+    cands = np.random.default_rng(1).standard_normal((8, 2))
+    np.testing.assert_allclose(a, cands[cands[:, 0].argmin()])
     assert h.stats["fallbacks"] == 1
+
+
+def test_inactive_shield_samples_the_policy():
+    h = ShieldHooks(ShieldArgs(shield_buffer=10))
+    a = h.select(np.zeros(60, np.float32), np.full(2, 0.3), np.full(2, 0.1),
+                 np.random.default_rng(2))  # fmt: skip
+    np.testing.assert_allclose(a, 0.3 + 0.1 * np.random.default_rng(2).standard_normal(2))
+
+
+def test_numpy_rollout_networks_match_torch():
+    from samil_core.baselines.ppo import ActorCritic, NumpyMLP, gaussian_log_prob
+
+    torch.manual_seed(0)
+    ac = ActorCritic(init_log_std=-0.3)
+    x = np.random.default_rng(0).normal(size=(5, 60)).astype(np.float32)
+    with torch.no_grad():
+        mu = ac.actor(torch.as_tensor(x)).numpy()
+        v = ac.value(torch.as_tensor(x)).numpy()
+        d = ac.dist(torch.as_tensor(x))
+        a = d.sample()
+        lp = d.log_prob(a).sum(-1).numpy()
+    np.testing.assert_allclose(NumpyMLP(ac.actor)(x), mu, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(NumpyMLP(ac.critic)(x)[:, 0], v, rtol=1e-5, atol=1e-6)
+    std = ac.log_std.detach().exp().double().numpy()
+    for i in range(5):
+        assert gaussian_log_prob(a[i].numpy(), mu[i], std) == pytest.approx(lp[i], rel=1e-5)
 
 
 def test_shielded_eval_policy_keeps_safe_mean_and_replaces_flagged_mean():

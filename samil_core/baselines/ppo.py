@@ -108,6 +108,11 @@ class RunningMeanStd(nn.Module):
         var[:] = m2 / tot
         count[...] = tot
 
+    def normalize_np(self, x: np.ndarray) -> np.ndarray:
+        """``normalize`` in numpy (float32), for the per-step rollout."""
+        y = (np.asarray(x, np.float64) - self.mean.numpy()) / np.sqrt(self.var.numpy() + 1e-8)
+        return np.clip(y, -self.clip, self.clip).astype(np.float32)
+
     def normalize(self, x: np.ndarray | Tensor) -> Tensor:
         """Float32 ``(x - mean) / std`` clipped to +-``clip``, same shape as ``x``."""
         if isinstance(x, Tensor):
@@ -150,6 +155,33 @@ class ActorCritic(nn.Module):
 
     def cost_value(self, obs: Tensor) -> Tensor:
         return self.cost_critic(obs).squeeze(-1)
+
+
+class NumpyMLP:
+    """A numpy copy of a tanh ``mlp`` (weights frozen at construction): ``[..., in] -> [..., out]``.
+
+    The rollout uses it because the networks do not change during a rollout and one torch call
+    per env step costs more than the numpy arithmetic.
+    """
+
+    def __init__(self, seq: nn.Sequential) -> None:
+        lin = [m for m in seq if isinstance(m, nn.Linear)]
+        self.layers = [(m.weight.detach().double().numpy().T.copy(),
+                        m.bias.detach().double().numpy().copy()) for m in lin]  # fmt: skip
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        x = np.asarray(x, np.float64)
+        for i, (w, b) in enumerate(self.layers):
+            x = x @ w + b
+            if i < len(self.layers) - 1:
+                x = np.tanh(x)
+        return x
+
+
+def gaussian_log_prob(a: np.ndarray, mean: np.ndarray, std: np.ndarray) -> float:
+    """``log N(a; mean, diag(std^2))`` summed over the action dims ``[2]``."""
+    z = (np.asarray(a, np.float64) - mean) / std
+    return float(np.sum(-0.5 * z**2 - np.log(std) - 0.5 * np.log(2.0 * np.pi)))
 
 
 class GaussianMeanPolicy:
@@ -266,13 +298,16 @@ class Lagrange:
 class PPOHooks:
     """How actions are chosen and what else learns. Plain PPO: sample the Gaussian."""
 
-    def select(self, obs_n: Tensor, dist: Normal) -> Tensor:
-        """``obs_n [1, 60]`` (normalized), the policy's ``dist`` -> raw action ``[1, 2]``.
+    def select(
+        self, obs_n: np.ndarray, mean: np.ndarray, std: np.ndarray, rng: np.random.Generator
+    ) -> np.ndarray:
+        """``obs_n [60]`` (normalized), the policy's Gaussian ``mean [2]``, ``std [2]`` -> raw
+        action ``[2]``.
 
         The returned action is what is executed (after clipping) and stored; its log-prob is
-        taken under ``dist`` (the unshielded policy) by the caller.
+        taken under ``N(mean, std)`` (the unshielded policy) by the caller.
         """
-        return dist.sample()
+        return mean + std * rng.standard_normal(mean.shape)
 
     def observe(self, obs_raw: np.ndarray, action: np.ndarray, cost: float) -> None:
         """Every executed transition: raw ``obs [60]``, clipped ``action [2]``, its cost."""
@@ -333,6 +368,7 @@ def train(args: PPOArgs, hooks: PPOHooks | None = None) -> dict[str, Any]:
         out.mkdir(parents=True, exist_ok=True)
 
     env = make_env(args.env_id, seed=args.seed)
+    rng = np.random.default_rng(args.seed)
     ac = ActorCritic(OBS_DIM, ACT_DIM, args.hidden, args.init_log_std)
     rms = RunningMeanStd(OBS_DIM, args.obs_clip)
     # One Adam over three parameter groups (actor, critic, cost critic): the same as three
@@ -392,22 +428,25 @@ def train(args: PPOArgs, hooks: PPOHooks | None = None) -> dict[str, Any]:
         if args.linear_lr_decay:
             opt.param_groups[0]["lr"] = args.actor_lr * (1.0 - epoch / epochs)
         ep_returns, ep_costs = [], []
-        # ---- rollout -----------------------------------------------------------------------
+        # ---- rollout (numpy copies of the fixed networks: ~10x cheaper per step) -----------
+        actor_np, critic_np, cost_np = (
+            NumpyMLP(ac.actor),
+            NumpyMLP(ac.critic),
+            NumpyMLP(ac.cost_critic),
+        )
+        std = ac.log_std.detach().exp().numpy().astype(np.float64)
         for t in range(N):
             rms.update(obs)
-            obs_n = rms.normalize(obs).reshape(1, -1)
-            with torch.no_grad():
-                dist = ac.dist(obs_n)
-                a = hooks.select(obs_n, dist)  # [1, 2]
-                logp = dist.log_prob(a).sum(-1)
-                v = ac.value(obs_n)
-                vc = ac.cost_value(obs_n) if args.use_lagrangian else torch.zeros(1)
-            a_np = a[0].numpy()
+            obs_n = rms.normalize_np(obs)  # [60]
+            mu = actor_np(obs_n)  # [2]
+            a_np = hooks.select(obs_n, mu, std, rng).astype(np.float32)  # [2]
+            logp = gaussian_log_prob(a_np, mu, std)
+            v = critic_np(obs_n)[0]
+            vc = cost_np(obs_n)[0] if args.use_lagrangian else 0.0
             a_env = np.clip(a_np, -1.0, 1.0)
             next_obs, r, c, term, trunc, info = env.step(a_env)
             hooks.observe(obs, a_env, float(c))
-            buf_obs[t], buf_act[t], buf_logp[t] = obs_n[0].numpy(), a_np, float(logp)
-            buf_mu[t] = dist.mean[0].numpy()
+            buf_obs[t], buf_act[t], buf_logp[t], buf_mu[t] = obs_n, a_np, logp, mu
             buf_r[t], buf_c[t], buf_v[t], buf_vc[t] = r, c, float(v), float(vc)
             buf_term[t], buf_done[t] = bool(term), bool(term or trunc)
             ep_ret += float(r)
@@ -415,10 +454,9 @@ def train(args: PPOArgs, hooks: PPOHooks | None = None) -> dict[str, Any]:
             global_step += 1
             if term or trunc or t == N - 1:
                 # bootstrap value of s_{t+1} (ignored by GAE where terminated)
-                with torch.no_grad():
-                    nxt = rms.normalize(next_obs).reshape(1, -1)
-                    buf_nv[t] = float(ac.value(nxt))
-                    buf_nvc[t] = float(ac.cost_value(nxt)) if args.use_lagrangian else 0.0
+                nxt = rms.normalize_np(next_obs)
+                buf_nv[t] = critic_np(nxt)[0]
+                buf_nvc[t] = cost_np(nxt)[0] if args.use_lagrangian else 0.0
             if term or trunc:
                 ep_returns.append(ep_ret)
                 ep_costs.append(ep_cost)

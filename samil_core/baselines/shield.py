@@ -35,7 +35,6 @@ from typing import Any
 import numpy as np
 import torch
 from torch import Tensor, nn
-from torch.distributions import Normal
 
 from samil_core.baselines.ppo import (
     ActorCritic,
@@ -138,17 +137,20 @@ class ShieldHooks(PPOHooks):
         self.stats = {"decisions": 0, "rejected_first": 0, "fallbacks": 0}
 
     # -- acting ------------------------------------------------------------------------------
-    def select(self, obs_n: Tensor, dist: Normal) -> Tensor:
+    def select(
+        self, obs_n: np.ndarray, mean: np.ndarray, std: np.ndarray, rng: np.random.Generator
+    ) -> np.ndarray:
         self.stats["decisions"] += 1
         if not self.active:
-            return dist.sample()
+            return mean + std * rng.standard_normal(mean.shape)
         m = self.args.candidates
-        cands = dist.sample((m,))[:, 0]  # [M, 2]
-        p = self.shield.prob(obs_n.expand(m, -1), cands).numpy()
+        cands = mean + std * rng.standard_normal((m, mean.shape[-1]))  # [M, 2]
+        obs_t = torch.as_tensor(np.asarray(obs_n, np.float32)).reshape(1, -1).expand(m, -1)
+        p = self.shield.prob(obs_t, torch.as_tensor(cands, dtype=torch.float32)).numpy()
         i = choose(p, self.args.shield_threshold)
         self.stats["rejected_first"] += int(i != 0)
         self.stats["fallbacks"] += int(p[i] >= self.args.shield_threshold)
-        return cands[i : i + 1]
+        return cands[i]
 
     def observe(self, obs_raw: np.ndarray, action: np.ndarray, cost: float) -> None:
         j = self.ptr
