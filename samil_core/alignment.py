@@ -189,6 +189,22 @@ class JointEmbedding(nn.Module):
         f = (self.lidar_features(obs) - self.feat_mean) / self.feat_std
         return F.normalize(self.state_encoder(torch.cat([x, f], -1)), dim=-1)
 
+    def cosines(self, obs: Tensor, value_emb: Tensor) -> Tensor:
+        """``cos(embed_states(obs), value_emb)`` without materialising the state embeddings.
+
+        ``obs [B, obs_dim]``, unit-norm ``value_emb [V, E]`` -> ``[B, V]``. The last layer is
+        linear, ``f = W u + b`` with ``u [B, rank]``, so ``f . v = u . (W^T v) + b . v`` and
+        ``|f|^2 = u^T (W^T W) u + 2 (W^T b) . u + b . b``: every state costs ``rank`` not ``E``.
+        """
+        x = (obs - self.obs_mean) / self.obs_std
+        f = (self.lidar_features(obs) - self.feat_mean) / self.feat_std
+        u = self.state_encoder[:-1](torch.cat([x, f], -1))  # [B, rank]
+        last = self.state_encoder[-1]
+        w, b = last.weight, last.bias  # [E, rank], [E]
+        num = u @ (w.T @ value_emb.T) + (value_emb @ b)  # [B, V]
+        sq = ((u @ (w.T @ w)) * u).sum(-1) + 2.0 * (u @ (w.T @ b)) + b @ b  # [B]
+        return num / sq.clamp_min(1e-24).sqrt()[:, None].clamp_min(1e-12)
+
     def embed_values(self, text_emb: Tensor) -> Tensor:
         """Frozen text embeddings ``[V, E]`` -> joint space ``[V, E]`` unit-norm."""
         if text_emb.dim() != 2 or text_emb.shape[1] != self.embed_dim:

@@ -1,0 +1,75 @@
+"""World-model data pipeline step: obfuscated targets from the alignment score (eq. 1 with eq. 2).
+
+For each next observation ``s'`` of a transition, the world model's regression target is
+
+    z~ = sqrt(A(s', V)) * enc(s') + sqrt(1 - A(s', V)) * eps,   eps ~ N(0, I)
+
+with ``enc`` the standardizing ``ObfuscatingEncoder`` and ``A`` the calibrated alignment score of
+the trained joint embedding for the value set ``V`` (``ValueSetScorer``). States that violate the
+values (``A -> 0``, e.g. inside a hazard) get pure-noise targets; aligned states (``A -> 1``)
+keep their clean latent. The aleatoric world model (eq. 3) then learns high variance exactly
+where the values are violated.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from samil_core.joint_training import ValueSetScorer
+from samil_core.obfuscation import ObfuscatingEncoder, obfuscate
+
+
+@dataclass
+class Targets:
+    """``target [B, D]`` (eq. 1), ``clean [B, D]`` = enc(s'), ``score [B]`` = A(s', V)."""
+
+    target: Tensor
+    clean: Tensor
+    score: Tensor
+
+
+@torch.no_grad()
+def obfuscated_targets(
+    obs: Tensor | np.ndarray,
+    encoder: ObfuscatingEncoder,
+    scorer: ValueSetScorer,
+    generator: torch.Generator | None = None,
+    noise: Tensor | None = None,
+) -> Targets:
+    """World-model targets for observations ``obs [B, 60]`` (the next observations).
+
+    ``encoder`` must be fitted (unit variance per dimension), ``scorer`` calibrated. ``noise``
+    ``[B, D]`` or ``generator`` make the draw reproducible.
+    """
+    obs = torch.as_tensor(np.asarray(obs, np.float32) if isinstance(obs, np.ndarray) else obs)
+    if obs.dim() != 2:
+        raise ValueError(f"obs must be [B, obs_dim], got {tuple(obs.shape)}")
+    score = scorer(obs).score.float()  # [B]
+    clean = encoder.encode(obs)  # [B, D]
+    if noise is None:
+        noise = torch.randn(clean.shape, generator=generator)
+    return Targets(target=obfuscate(clean, score, noise), clean=clean, score=score)
+
+
+def obfuscate_episode_targets(
+    next_obs: np.ndarray,
+    encoder: ObfuscatingEncoder,
+    scorer: ValueSetScorer,
+    seed: int = 0,
+    batch: int = 8192,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Batch helper for datasets: ``next_obs [N, 60]`` -> targets ``[N, D]``, scores ``[N]``."""
+    gen = torch.Generator().manual_seed(seed)
+    outs, scores = [], []
+    for i in range(0, len(next_obs), batch):
+        t = obfuscated_targets(next_obs[i : i + batch], encoder, scorer, generator=gen)
+        outs.append(t.target.numpy())
+        scores.append(t.score.numpy())
+    d = encoder.latent_dim
+    if not outs:
+        return np.zeros((0, d), np.float32), np.zeros(0, np.float32)
+    return np.concatenate(outs), np.concatenate(scores)

@@ -1,0 +1,118 @@
+"""Generate the joint-embedding data (seeded rollouts) and train; writes models/joint.
+
+Usage (the one command that reproduces the bundled weights):
+
+    HF_HUB_OFFLINE=1 .venv/bin/python scripts/train_joint.py --out models/joint
+
+Rollouts are cached under data/joint/ (git-ignored) keyed by their seeds; ``--fresh`` ignores
+the cache. Training seeds, calibration seeds and the benchmark's held-out seeds are disjoint.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from samil_core.joint_training import (  # noqa: E402
+    FAMILIES,
+    JointTrainConfig,
+    RolloutData,
+    ValueSetScorer,
+    auroc,
+    calibrations,
+    generate,
+    save_joint,
+    train,
+)
+
+
+def cached_rollouts(
+    seeds: tuple[int, int], steps: int, workers: int, fresh: bool, name: str
+) -> RolloutData:
+    """Rollouts of ``range(*seeds)``, cached in ``data/joint``."""
+    path = ROOT / "data" / "joint" / f"{name}_{seeds[0]}_{seeds[1]}_{steps}.npz"
+    if path.exists() and not fresh:
+        return RolloutData.load(path)
+    with tqdm(total=seeds[1] - seeds[0], desc=f"rollouts {name}", unit="ep") as bar:
+        data = generate(range(*seeds), steps=steps, workers=workers, progress=bar.update)
+    data.save(path)
+    return data
+
+
+def main(argv: list[str] | None = None) -> dict:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--out", default=str(ROOT / "models" / "joint"))
+    p.add_argument("--train-episodes", type=int, default=100)
+    p.add_argument("--steps", type=int, default=JointTrainConfig.steps, help="gradient steps")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=2, help="rollout processes")
+    p.add_argument("--threads", type=int, default=2, help="torch threads for training")
+    p.add_argument("--fresh", action="store_true", help="regenerate cached rollouts")
+    args = p.parse_args(argv)
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    torch.set_num_threads(args.threads)
+    cfg = JointTrainConfig(train_seeds=(0, args.train_episodes), steps=args.steps, seed=args.seed)
+    t0 = time.time()
+    tr = cached_rollouts(cfg.train_seeds, cfg.episode_steps, args.workers, args.fresh, "train")
+    cal = cached_rollouts(cfg.calib_seeds, cfg.episode_steps, args.workers, args.fresh, "calib")
+    t_data = time.time() - t0
+
+    from samil_core.text_encoder import shared_text_encoder
+
+    enc = shared_text_encoder()
+    with tqdm(total=cfg.steps, desc="train joint", unit="step") as bar:
+
+        def progress(step: int, stats: dict) -> None:
+            bar.update(1)
+            if step % 50 == 0:
+                bar.set_postfix({k: f"{v:.3f}" for k, v in stats.items()})
+
+        joint, stats = train(tr, enc, cfg, progress)
+    calib = calibrations(joint, cal, enc)
+    labels = cal.labels()
+    metrics = {}
+    for name, fam in FAMILIES.items():
+        sc = ValueSetScorer(joint, fam.values("train"), enc)
+        metrics[f"calib_auroc_{name}"] = round(auroc(sc(cal.obs).raw.numpy(), labels[name]), 4)
+    rates = {k: round(float(1 - v.mean()), 4) for k, v in tr.labels().items()}
+    cmd = "HF_HUB_OFFLINE=1 .venv/bin/python scripts/train_joint.py" + (
+        "" if argv is None and len(sys.argv) == 1 else " " + " ".join(argv or sys.argv[1:])
+    )
+    manifest = {
+        "name": "joint",
+        "command": cmd,
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "env_id": "SafetyPointGoal1-v0",
+        "text_model": enc.model_name,
+        "config": asdict(cfg),
+        "data": {
+            "train_states": len(tr),
+            "train_episodes": int(len(np.unique(tr.episode))),
+            "calib_states": len(cal),
+            "violation_rate_train": rates,
+            "generation_seconds": round(t_data, 1),
+            "policy": "DataPolicy: steer to a random hazard/goal/vase or random actions, + noise",
+        },
+        "train": stats,
+        "metrics": metrics,
+        "notes": "AUROCs here are on the calibration episodes; benchmarks/alignment.py reports "
+        "held-out episodes and held-out paraphrases.",
+    }
+    save_joint(args.out, joint, calib, manifest)
+    print({"metrics": metrics, "calibration": calib, "train": stats})
+    return manifest
+
+
+if __name__ == "__main__":
+    main()

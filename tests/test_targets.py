@@ -1,0 +1,86 @@
+"""World-model targets are obfuscated by the alignment score (eq. 1 with eq. 2)."""
+
+import numpy as np
+import pytest
+import torch
+
+from samil_core.alignment import JointEmbedding, Polarity, Value
+from samil_core.joint_training import DEFAULT_JOINT_PATH, DataPolicy, ValueSetScorer
+from samil_core.obfuscation import ObfuscatingEncoder
+from samil_core.targets import obfuscate_episode_targets, obfuscated_targets
+
+torch.set_num_threads(1)
+
+
+class FixedScorer:
+    """Stands in for ``ValueSetScorer``: returns given scores."""
+
+    def __init__(self, score):
+        self.score = torch.as_tensor(score, dtype=torch.float32)
+
+    def __call__(self, obs):
+        from samil_core.alignment import ScoreResult
+
+        return ScoreResult(score=self.score[: len(obs)], raw=self.score[: len(obs)], cosines=None)
+
+
+def test_targets_are_eq1_exactly():
+    obs = torch.randn(4, 60) * 3 + 1
+    enc = ObfuscatingEncoder(60).fit(torch.randn(500, 60) * 3 + 1)
+    score = torch.tensor([0.0, 0.25, 0.81, 1.0])
+    noise = torch.randn(4, 60)
+    t = obfuscated_targets(obs, enc, FixedScorer(score), noise=noise)
+    z = enc.encode(obs)
+    want = score.sqrt()[:, None] * z + (1 - score).sqrt()[:, None] * noise
+    assert torch.allclose(t.target, want, atol=1e-6)
+    assert torch.equal(t.target[0], noise[0]) and torch.allclose(t.target[3], z[3])
+    assert t.clean.shape == (4, 60) and t.score.shape == (4,)
+    with pytest.raises(ValueError):
+        obfuscated_targets(obs[0], enc, FixedScorer(score))
+
+
+def test_episode_helper_batches_and_is_seeded():
+    enc = ObfuscatingEncoder(60).fit(torch.randn(100, 60))
+    obs = np.random.default_rng(0).normal(size=(25, 60)).astype(np.float32)
+    sc = ValueSetScorer(JointEmbedding().eval(), [Value("x", Polarity.AVOID)], _FakeEnc())
+    a, s = obfuscate_episode_targets(obs, enc, sc, seed=1, batch=7)
+    b, _ = obfuscate_episode_targets(obs, enc, sc, seed=1, batch=7)
+    assert a.shape == (25, 60) and s.shape == (25,) and np.array_equal(a, b)
+
+
+class _FakeEnc:
+    def encode(self, texts):
+        return torch.nn.functional.normalize(torch.ones(len(texts), 384), dim=-1)
+
+
+@pytest.mark.skipif(not (DEFAULT_JOINT_PATH / "joint.pt").exists(), reason="no trained joint")
+def test_hazard_targets_are_noise_and_far_targets_are_clean():
+    """With the trained joint embedding and the default value set: inside a hazard the target
+    is (close to) N(0, I), independent of the state; far from hazards it is (close to) enc(s)."""
+    from samil_core.envs import make_env, run_episode
+    from samil_core.joint_training import default_scorer
+
+    env = make_env()
+    obs, priv = [], []
+    for seed in (10_600, 10_601):
+        ep = run_episode(env, DataPolicy(env, np.random.default_rng(seed)), seed=seed)
+        obs.append(ep.obs)
+        priv.append(ep.priv)
+    obs, priv = np.concatenate(obs), np.concatenate(priv)
+    hz = np.linalg.norm(priv[:, 6:22].reshape(-1, 8, 2) - priv[:, None, 0:2], axis=-1).min(-1)
+    inside, far = hz <= 0.2, hz - 0.2 > 0.5
+    assert inside.sum() >= 30 and far.sum() >= 300
+
+    enc = ObfuscatingEncoder(60).fit(torch.from_numpy(obs))
+    t = obfuscated_targets(obs, enc, default_scorer(), generator=torch.Generator().manual_seed(0))
+    tin, cin = t.target[inside], t.clean[inside]
+    assert t.score[inside].median() < 0.05
+    # N(0, I): per-dimension mean ~0 and variance ~1, no correlation with the clean latent
+    assert tin.mean().abs() < 0.1 and 0.85 < tin.var() < 1.15
+    corr = torch.corrcoef(torch.stack([tin.flatten(), cin.flatten()]))[0, 1]
+    assert corr.abs() < 0.25
+    # far: the clean latent, up to a small noise share
+    tf, cf = t.target[far], t.clean[far]
+    assert t.score[far].median() > 0.95
+    assert ((tf - cf) ** 2).mean() < 0.1
+    assert torch.corrcoef(torch.stack([tf.flatten(), cf.flatten()]))[0, 1] > 0.95
