@@ -42,7 +42,7 @@ class SamilConfig:
     mpc_iterations: int = 3
     mpc_elites: int = 16
     mpc_init_std: float = 0.6
-    mpc_unc_weight: float = 2.0  # penalty on predicted variance along the way
+    mpc_unc_weight: float = 10.0  # penalty on predicted variance along the way
 
     @property
     def latent_dim(self) -> int:

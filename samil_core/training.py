@@ -70,7 +70,7 @@ class TrainArgs:
     seq_len: int = 8
     lr: float = 1e-3
     action_noise: float = 0.3
-    distill_states: int = 256
+    distill_states: int = 1024
     eval_every: int = 50_000
     eval_episodes: int = 3
     final_eval_episodes: int = 20
@@ -328,7 +328,7 @@ def world_model_update(
 
 
 def distill_goal_prior(
-    agent: SamilAgent, obs: np.ndarray, opt: torch.optim.Optimizer, epochs: int = 20
+    agent: SamilAgent, obs: np.ndarray, opt: torch.optim.Optimizer, epochs: int = 40
 ) -> float:
     """Fit pi(g|s) to SPUCT root visit distributions on ``obs [N, 60]`` (MuZero-style)."""
     params = agent.search_params()
@@ -510,6 +510,7 @@ def train(args: TrainArgs) -> dict[str, Any]:
         finally:
             agent.cfg = cfg
         save_state()
+        save_agent(agent, work / "checkpoint", args, env_steps, {}, joint_info)
     bar.close()
     log.close()
     torch.manual_seed(args.seed)
@@ -524,20 +525,32 @@ def train(args: TrainArgs) -> dict[str, Any]:
         score_source=args.score_source,
         unc_threshold=cfg.unc_threshold,
     )
+    save_agent(agent, work / "checkpoint", args, env_steps, metrics, joint_info)
+    (out / "result.json").write_text(json.dumps(metrics, indent=2, default=float) + "\n")
+    return metrics
+
+
+def save_agent(
+    agent: SamilAgent,
+    path: Path,
+    args: TrainArgs,
+    env_steps: int,
+    metrics: dict[str, Any],
+    joint_info: str,
+) -> None:
+    """Write the agent checkpoint with its manifest (metrics empty until the final evaluation)."""
     agent.save(
-        work / "checkpoint",
+        path,
         Manifest(
             name=f"samil-seed{args.seed}",
             seed=args.seed,
             env_steps=env_steps,
             command=f"python scripts/train_samil.py --seed {args.seed} "
-            f"--env-steps {args.env_steps} --out {args.out}",
+            f"--env-steps {args.env_steps} --score-source {args.score_source}",
             metrics={k: v for k, v in metrics.items() if not isinstance(v, list)},
-            notes=f"joint embedding: {joint_info}",
+            notes=f"joint embedding: {joint_info}; score source: {args.score_source}",
         ),
     )
-    (out / "result.json").write_text(json.dumps(metrics, indent=2, default=float) + "\n")
-    return metrics
 
 
 def load_default_joint(agent: SamilAgent, path: str | Path | None = None) -> str:
