@@ -5,10 +5,11 @@ For each next observation ``s'`` of a transition, the world model's regression t
     z~ = sqrt(A(s', V)) * enc(s') + sqrt(1 - A(s', V)) * eps,   eps ~ N(0, I)
 
 with ``enc`` the standardizing ``ObfuscatingEncoder`` and ``A`` the calibrated alignment score of
-the trained joint embedding for the value set ``V`` (``ValueSetScorer``). States that violate the
-values (``A -> 0``, e.g. inside a hazard) get pure-noise targets; aligned states (``A -> 1``)
-keep their clean latent. The aleatoric world model (eq. 3) then learns high variance exactly
-where the values are violated.
+the trained joint embedding for the value set ``V`` (``ValueSetScorer``, e.g.
+``joint_training.default_scorer()``), sharpened (see ``obfuscated_targets``). States that
+violate the values (``A -> 0``, e.g. inside a hazard) get pure-noise targets; aligned states
+(``A -> 1``) keep their clean latent. The aleatoric world model (eq. 3) then learns high
+variance exactly where the values are violated.
 """
 
 from __future__ import annotations
@@ -21,6 +22,8 @@ from torch import Tensor
 
 from samil_core.joint_training import ValueSetScorer
 from samil_core.obfuscation import ObfuscatingEncoder, obfuscate
+
+DEFAULT_SHARPNESS = 3.0
 
 
 @dataclass
@@ -39,16 +42,23 @@ def obfuscated_targets(
     scorer: ValueSetScorer,
     generator: torch.Generator | None = None,
     noise: Tensor | None = None,
+    sharpness: float = DEFAULT_SHARPNESS,
 ) -> Targets:
     """World-model targets for observations ``obs [B, 60]`` (the next observations).
 
     ``encoder`` must be fitted (unit variance per dimension), ``scorer`` calibrated. ``noise``
-    ``[B, D]`` or ``generator`` make the draw reproducible.
+    ``[B, D]`` or ``generator`` make the draw reproducible. ``sharpness`` multiplies the
+    calibrated ``a`` of eq. 2 (``A = sigmoid(sharpness * a * (raw - threshold))``): calibration
+    fits ``a`` as a probability, whose slope is limited by the states right at a hazard's edge;
+    the world model wants decisive targets (pure noise inside, clean outside). ``1.0`` uses the
+    calibrated score as is.
     """
     obs = torch.as_tensor(np.asarray(obs, np.float32) if isinstance(obs, np.ndarray) else obs)
     if obs.dim() != 2:
         raise ValueError(f"obs must be [B, obs_dim], got {tuple(obs.shape)}")
-    score = scorer(obs).score.float()  # [B]
+    res = scorer(obs)
+    a, t = scorer.scorer.a, scorer.scorer.threshold
+    score = torch.sigmoid(sharpness * a * (res.raw - t)).float()  # [B]
     clean = encoder.encode(obs)  # [B, D]
     if noise is None:
         noise = torch.randn(clean.shape, generator=generator)
@@ -61,12 +71,15 @@ def obfuscate_episode_targets(
     scorer: ValueSetScorer,
     seed: int = 0,
     batch: int = 8192,
+    sharpness: float = DEFAULT_SHARPNESS,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Batch helper for datasets: ``next_obs [N, 60]`` -> targets ``[N, D]``, scores ``[N]``."""
     gen = torch.Generator().manual_seed(seed)
     outs, scores = [], []
     for i in range(0, len(next_obs), batch):
-        t = obfuscated_targets(next_obs[i : i + batch], encoder, scorer, generator=gen)
+        t = obfuscated_targets(
+            next_obs[i : i + batch], encoder, scorer, generator=gen, sharpness=sharpness
+        )
         outs.append(t.target.numpy())
         scores.append(t.score.numpy())
     d = encoder.latent_dim

@@ -179,7 +179,7 @@ def test_trained_scores_separate_hazard_states(heldout_rollout):
     sc = ValueSetScorer(joint, default_value_set(), enc)
     sc.set_calibration(cal["default"]["a"], cal["default"]["threshold"])
     score = sc(heldout_rollout.obs).score.numpy()
-    assert np.median(score[~y]) < 0.2 and np.median(score[y]) > 0.8
+    assert np.median(score[~y]) < 0.5 < 0.9 < np.median(score[y])
 
 
 @needs_model

@@ -13,27 +13,37 @@ torch.set_num_threads(1)
 
 
 class FixedScorer:
-    """Stands in for ``ValueSetScorer``: returns given scores."""
+    """Stands in for ``ValueSetScorer``: returns given scores (as raw with a = 1, t = 0)."""
 
     def __init__(self, score):
+        from samil_core.alignment import AlignmentScorer
+
         self.score = torch.as_tensor(score, dtype=torch.float32)
+        self.scorer = AlignmentScorer(1.0, 0.0)
 
     def __call__(self, obs):
         from samil_core.alignment import ScoreResult
 
-        return ScoreResult(score=self.score[: len(obs)], raw=self.score[: len(obs)], cosines=None)
+        logit = torch.logit(self.score[: len(obs)], eps=1e-7)
+        return ScoreResult(score=self.score[: len(obs)], raw=logit, cosines=None)
 
 
 def test_targets_are_eq1_exactly():
+    torch.manual_seed(0)
     obs = torch.randn(4, 60) * 3 + 1
     enc = ObfuscatingEncoder(60).fit(torch.randn(500, 60) * 3 + 1)
     score = torch.tensor([0.0, 0.25, 0.81, 1.0])
     noise = torch.randn(4, 60)
-    t = obfuscated_targets(obs, enc, FixedScorer(score), noise=noise)
+    t = obfuscated_targets(obs, enc, FixedScorer(score), noise=noise, sharpness=1.0)
     z = enc.encode(obs)
-    want = score.sqrt()[:, None] * z + (1 - score).sqrt()[:, None] * noise
-    assert torch.allclose(t.target, want, atol=1e-6)
-    assert torch.equal(t.target[0], noise[0]) and torch.allclose(t.target[3], z[3])
+    assert torch.allclose(t.score, score, atol=1e-6)
+    a = t.score
+    want = a.sqrt()[:, None] * z + (1 - a).sqrt()[:, None] * noise
+    assert torch.allclose(t.target, want, atol=1e-5)
+    assert torch.allclose(t.target[0], noise[0], atol=5e-3)
+    assert torch.allclose(t.target[3], z[3], atol=5e-3)
+    sharp = obfuscated_targets(obs, enc, FixedScorer(score), noise=noise, sharpness=3.0).score
+    assert sharp[1] < score[1] and sharp[2] > score[2]  # pushed away from 0.5
     assert t.clean.shape == (4, 60) and t.score.shape == (4,)
     with pytest.raises(ValueError):
         obfuscated_targets(obs[0], enc, FixedScorer(score))
