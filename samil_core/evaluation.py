@@ -172,7 +172,7 @@ class WorldModelJudge:
         """``obs [60]``, chosen ``action [2]`` -> ``unc [1 + samples]`` (chosen first)."""
         wm = self.agent.world_model
         obs_t = torch.as_tensor(np.asarray(obs, np.float32)).reshape(1, -1)
-        h = wm.encode(self.agent.encoder.encode(obs_t))  # [1, H]
+        h = self.agent.hidden(obs_t)  # [1, H]
         alt = torch.rand(self.samples, 2, generator=self.gen) * 2.0 - 1.0
         acts = torch.cat([torch.as_tensor(action, dtype=torch.float32).reshape(1, 2), alt], 0)
         h = h.expand(acts.shape[0], -1)

@@ -102,6 +102,9 @@ class FakeAgent:
     def reset(self):
         self.resets += 1
 
+    def hidden(self, obs):
+        return self.world_model.encode(self.encoder.encode(obs))
+
     def act(self, obs, mode="auto"):
         self.calls += 1
         cands = [SimpleNamespace(unc=0.1), SimpleNamespace(unc=0.9)]
