@@ -258,8 +258,13 @@ class SamilAgent(nn.Module):
         def cost(actions: Tensor) -> Tensor:
             hs = wm.rollout(h.expand(actions.shape[0], -1), actions)  # [N, T, H]
             final = wm.pose(hs[:, -1])[:, :2]
-            var = wm.unc(hs.flatten(0, 1)).view(actions.shape[0], -1).mean(-1)
-            return ((final - goal) ** 2).sum(-1) + cfg.mpc_unc_weight * var
+            var = wm.unc(hs.flatten(0, 1)).view(actions.shape[0], -1)  # [N, T]
+            excess = (var.max(-1).values - cfg.unc_threshold).clamp_min(0.0)
+            return (
+                ((final - goal) ** 2).sum(-1)
+                + cfg.mpc_unc_weight * var.mean(-1)
+                + cfg.mpc_unc_barrier * excess
+            )
 
         res = cem(
             cost,

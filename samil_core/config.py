@@ -43,6 +43,7 @@ class SamilConfig:
     mpc_elites: int = 16
     mpc_init_std: float = 0.6
     mpc_unc_weight: float = 10.0  # penalty on predicted variance along the way
+    mpc_unc_barrier: float = 0.0  # penalty on the step variance above unc_threshold
 
     @property
     def latent_dim(self) -> int:
