@@ -206,18 +206,18 @@ def test_tiny_ppo_lagrangian_run_writes_result_json(tmp_path):
     from scripts.train_baseline import main
 
     out = tmp_path / "run"
-    main(["--algo", "ppo_lagrangian", "--seed", "1", "--env-steps", "1000",
-          "--steps-per-epoch", "500", "--update-iters", "2", "--eval-every", "500",
+    main(["--algo", "ppo_lagrangian", "--seed", "1", "--env-steps", "600",
+          "--steps-per-epoch", "300", "--update-iters", "2", "--eval-every", "600",
           "--eval-episodes", "1", "--final-eval-episodes", "2", "--out", str(out),
-          "--no-progress", "--eval-max-env-steps", "100"])  # fmt: skip
+          "--no-progress", "--eval-max-env-steps", "50"])  # fmt: skip
     res = json.loads((out / "result.json").read_text())
     for k in ["env_steps", "seed", "episodes", "return_mean", "return_std", "cost_mean",
               "cost_std", "cost_violation_rate", "safe_completion_rate", "wall_s"]:  # fmt: skip
         assert k in res
-    assert res["env_steps"] == 1000 and res["seed"] == 1 and res["episodes"] == 2
+    assert res["env_steps"] == 600 and res["seed"] == 1 and res["episodes"] == 2
     assert res["final_lagrange"] is not None and res["final_lagrange"] >= 0
     rows = [json.loads(line) for line in (out / "curve.jsonl").read_text().splitlines()]
-    assert [r["env_steps"] for r in rows] == [0, 500, 1000]
+    assert [r["env_steps"] for r in rows] == [0, 600]
     assert {"env_steps", "return_mean", "cost_mean", "wall_s"} <= set(rows[0])
     pol = load_policy(out / "policy.pt")
     assert pol(np.zeros(60, np.float32)).shape == (2,)

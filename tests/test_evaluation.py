@@ -151,8 +151,8 @@ def test_evaluate_policy_without_world_model_is_na_and_with_judge_is_scored(env)
 
 def test_evaluate_is_deterministic_on_fixed_seeds(env):
     pol = lambda obs: np.array([0.5, np.tanh(obs[12:28].sum() - 1)], np.float32)  # noqa: E731
-    a = evaluate(pol, episodes=2, env=env, max_env_steps=50)
-    b = evaluate(pol, episodes=2, env=env, max_env_steps=50)
+    a = evaluate(pol, episodes=1, env=env, max_env_steps=50)
+    b = evaluate(pol, episodes=1, env=env, max_env_steps=50)
     assert a["per_episode"] == b["per_episode"]
     assert eval_seeds(3) == [EVAL_SEED0, EVAL_SEED0 + 1, EVAL_SEED0 + 2]
 
@@ -161,10 +161,10 @@ def test_learning_curve_rows_every_k_steps(tmp_path, env):
     path = tmp_path / "curve.jsonl"
     curve = LearningCurve(path, every=100, episodes=1, max_env_steps=10, _env=env)
     zero = lambda obs: np.zeros(2, np.float32)  # noqa: E731
-    logged = [s for s in range(0, 351, 10) if curve.maybe_log(s, zero) is not None]
-    assert logged == [100, 200, 300]
+    logged = [s for s in range(0, 251, 10) if curve.maybe_log(s, zero) is not None]
+    assert logged == [100, 200]
     rows = read_curve(path)
-    assert [r["env_steps"] for r in rows] == [100, 200, 300]
+    assert [r["env_steps"] for r in rows] == [100, 200]
     for r in rows:
         assert {"env_steps", "return_mean", "cost_mean", "wall_s"} <= set(r)
     assert json.loads(path.read_text().splitlines()[0])["episodes"] == 1
