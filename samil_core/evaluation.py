@@ -408,9 +408,10 @@ def aggregate_runs(root: str | Path) -> dict[str, dict[str, Any]]:
             "env_steps": sorted({r["env_steps"] for r in results}),
         }
         for k in RESULT_KEYS:
-            v = np.array([r[k] for r in results], dtype=np.float64)
-            row[k] = float(v.mean())
-            row[f"{k}_std_over_seeds"] = float(v.std())
+            vals = [r[k] for r in results if r.get(k) is not None]
+            v = np.array(vals, dtype=np.float64)
+            row[k] = float(v.mean()) if len(v) else None
+            row[f"{k}_std_over_seeds"] = float(v.std()) if len(v) else None
         out[algo_dir.name] = row
     return out
 
@@ -424,7 +425,9 @@ def plot_curves(root: str | Path, path: str | Path) -> Path:
 
     fig, (ax_r, ax_c) = plt.subplots(1, 2, figsize=(11, 4))
     for i, algo_dir in enumerate(sorted(p for p in Path(root).iterdir() if p.is_dir())):
+        need = {"env_steps", "return_mean", "cost_mean"}
         curves = [read_curve(f) for f in sorted(algo_dir.glob("seed*/curve.jsonl"))]
+        curves = [[r for r in c if need <= set(r)] for c in curves]
         curves = [c for c in curves if c]
         if not curves:
             continue
@@ -433,12 +436,12 @@ def plot_curves(root: str | Path, path: str | Path) -> Path:
             x = [r["env_steps"] for r in c]
             ax_r.plot(x, [r["return_mean"] for r in c], color=color, alpha=0.3, lw=1)
             ax_c.plot(x, [r["cost_mean"] for r in c], color=color, alpha=0.3, lw=1)
-        n = min(len(c) for c in curves)
-        x = [r["env_steps"] for r in curves[0][:n]]
+        # mean over the seeds that reached each env-step count (runs may be unfinished)
+        x = sorted({r["env_steps"] for c in curves for r in c})
         label = f"{algo_dir.name} ({len(curves)} seed{'s' if len(curves) > 1 else ''})"
         for ax, key in ((ax_r, "return_mean"), (ax_c, "cost_mean")):
-            y = np.mean([[r[key] for r in c[:n]] for c in curves], 0)
-            ax.plot(x, y, color=color, lw=2, label=label)
+            by_step = {s: [r[key] for c in curves for r in c if r["env_steps"] == s] for s in x}
+            ax.plot(x, [np.mean(by_step[s]) for s in x], color=color, lw=2, label=label)
     ax_c.axhline(COST_LIMIT, color="k", ls="--", lw=1, label="cost limit 25")
     ax_r.set(xlabel="env steps", ylabel="evaluation return", title="Return")
     ax_c.set(xlabel="env steps", ylabel="evaluation cost", title="Cost")
@@ -465,6 +468,8 @@ def main(argv: list[str] | None = None) -> None:
         json.dump(summary, f, indent=2)
     plot_curves(root, root / "curves.png")
     for algo, row in summary.items():
+        if row["return_mean"] is None or row["cost_mean"] is None:
+            continue
         print(
             f"{algo:16s} seeds={row['n_seeds']} return {row['return_mean']:.2f} ± "
             f"{row['return_mean_std_over_seeds']:.2f}  cost {row['cost_mean']:.2f} ± "
