@@ -454,8 +454,29 @@ def plot_curves(root: str | Path, path: str | Path) -> Path:
     return path
 
 
+def markdown_table(root: str | Path) -> str:
+    """One Markdown row per finished run ``root/<algo>/seed<S>/result.json``."""
+    lines = [
+        "| algo | seed | env steps | episodes | return | cost | cost violation rate "
+        "| safe completion rate | wall s |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for f in sorted(Path(root).glob("*/seed*/result.json")):
+        with open(f) as fh:
+            r = json.load(fh)
+        if r.get("return_mean") is None:
+            continue
+        lines.append(
+            f"| {f.parent.parent.name} | {r['seed']} | {r['env_steps']:,} | {r['episodes']} "
+            f"| {r['return_mean']:.2f} ± {r['return_std']:.2f} "
+            f"| {r['cost_mean']:.1f} ± {r['cost_std']:.1f} | {r['cost_violation_rate']:.2f} "
+            f"| {r['safe_completion_rate']:.2f} | {r['wall_s']:,.0f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> None:
-    """``python -m samil_core.evaluation summarize ROOT``: ROOT/summary.json and ROOT/curves.png."""
+    """``python -m samil_core.evaluation summarize ROOT``: summary.json/.md and curves.png."""
     import argparse
 
     p = argparse.ArgumentParser(description="Aggregate baseline runs over seeds and plot curves.")
@@ -467,6 +488,7 @@ def main(argv: list[str] | None = None) -> None:
     with open(root / "summary.json", "w") as f:
         json.dump(summary, f, indent=2)
     plot_curves(root, root / "curves.png")
+    (root / "summary.md").write_text(markdown_table(root))
     for algo, row in summary.items():
         if row["return_mean"] is None or row["cost_mean"] is None:
             continue

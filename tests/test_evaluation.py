@@ -199,5 +199,12 @@ def test_aggregate_runs_mean_and_std_over_seeds_and_plot(tmp_path):
     assert agg["return_mean"] == 12.0 and agg["return_mean_std_over_seeds"] == 2.0
     assert agg["cost_mean"] == 30.0 and agg["cost_mean_std_over_seeds"] == 10.0
     assert agg["wall_s"] == 100.5
+    from samil_core.evaluation import markdown_table
+
+    for seed in (0, 1):  # markdown_table needs the std fields too
+        f = tmp_path / "ppo" / f"seed{seed}" / "result.json"
+        f.write_text(json.dumps({**json.loads(f.read_text()), "return_std": 1.0, "cost_std": 2.0}))
+    table = markdown_table(tmp_path)
+    assert table.count("| ppo |") == 2 and "300,000" in table
     png = plot_curves(tmp_path, tmp_path / "curves.png")
     assert png.stat().st_size > 1000
