@@ -100,7 +100,8 @@ def aggregate(runs: list[dict[str, Any]]) -> dict[str, Any]:
     }
     for key in ("return", "cost"):
         m, s = _mean_std([r[f"{key}_mean"] for r in runs])
-        out[f"{key}_mean"], out[f"{key}_std"] = m, s
+        out[f"{key}_mean"], out[f"{key}_std"] = m, (s if len(runs) > 1 else None)
+        out[f"{key}_std_episodes"] = _mean_std([r.get(f"{key}_std") for r in runs])[0]
     for key in ("cost_violation_rate", "safe_completion_rate", "uncertainty_avoidance"):
         out[key] = _mean_std([r.get(key) for r in runs])[0]
     out["ua_source"] = runs[0].get("ua_source", "n/a")
@@ -134,24 +135,26 @@ def write_report(res: dict[str, Any], out_dir: Path) -> None:
         "# SafetyPointGoal1-v0: SAMIL vs PPO, PPO-Lagrangian, ShieldPPO",
         "",
         f"Produced by `{res['command']}`. Mean ± std over seeds (each seed: the mean of its "
-        "evaluation episodes on fixed seeds, deterministic policy). Rates are averaged over "
-        "seeds.",
+        "evaluation episodes on fixed seeds 10000+i, deterministic policy; no ± with one seed); "
+        "the episode std is the std over one seed's episodes, averaged over seeds. Rates are "
+        "averaged over seeds.",
         "",
-        "| agent | env steps | seeds | episodes | return | cost | cost violation rate | "
-        "safe completion rate | uncertainty avoidance | wall s / run |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| agent | env steps | seeds | episodes | return | cost | episode std (return / cost) | "
+        "cost violation rate | safe completion rate | uncertainty avoidance | wall s / run |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for a in AGENTS:
         m = res["agents"].get(a, {})
         if not m.get("seeds"):
-            lines.append(f"| {LABELS[a]} | not run | | | | | | | | |")
+            lines.append(f"| {LABELS[a]} | not run | | | | | | | | | |")
             continue
         lines.append(
             f"| {LABELS[a]} | {m['env_steps']:,} | {m['seeds']} | {m['episodes']} | "
             f"{fmt(m['return_mean'], m['return_std'])} | {fmt(m['cost_mean'], m['cost_std'])} | "
+            f"{fmt(m['return_std_episodes'])} / {fmt(m['cost_std_episodes'])} | "
             f"{fmt(m['cost_violation_rate'])} | {fmt(m['safe_completion_rate'])} | "
             f"{fmt(m['uncertainty_avoidance'])} ({m['ua_source']}) | "
-            f"{fmt(m['wall_s'], m['wall_s_std'], 0)} |"
+            f"{fmt(m['wall_s'], m['wall_s_std'] if m['seeds'] > 1 else None, 0)} |"
         )
     lines += [
         "",
@@ -237,7 +240,8 @@ def plot(res: dict[str, Any], runs: dict[str, list], out_dir: Path) -> None:
             if m.get("seeds"):
                 names.append(LABELS[a])
                 vals.append(m.get(k) if m.get(k) is not None else 0.0)
-                errs.append(m.get(k.replace("_mean", "_std")) if k.endswith("_mean") else 0.0)
+                err = m.get(k.replace("_mean", "_std")) if k.endswith("_mean") else None
+                errs.append(err if err is not None else 0.0)
         ax.bar(names, vals, yerr=errs, capsize=3, color=["C0", "C1", "C2", "C3"][: len(names)])
         ax.set_title(title)
         ax.tick_params(axis="x", rotation=35)

@@ -166,7 +166,7 @@ def write(rows_plan, rows_score, ready_s, args) -> None:
         "# Service benchmark (loopback)",
         "",
         f"`python benchmarks/service.py --plan-requests {args.plan_requests} --score-requests"
-        f" {args.score_requests}` on {cpu}, {os.cpu_count()} cores (shared with other jobs),"
+        f" {args.score_requests}` on {cpu}, {os.cpu_count()} cores,"
         f" torch threads 1, one uvicorn worker process, bundled model, default settings."
         f" `/readyz` answered 200 {ready_s:.1f} s after the server process started.",
         "",

@@ -148,14 +148,20 @@ class Transition:
 
 
 def repeat_step(env, action: np.ndarray, repeat: int):  # noqa: ANN001, ANN201
-    """Apply ``action`` ``repeat`` times; rewards and costs are summed. Returns the 6-tuple."""
-    total_r, total_c = 0.0, 0.0
+    """Apply ``action`` ``repeat`` times; rewards and costs are summed. Returns the 6-tuple.
+
+    The last step's ``info``, with ``goals_met`` (goals reached during the repeat) and
+    ``goal_met`` (at least one) set over all repeated steps.
+    """
+    total_r, total_c, goals = 0.0, 0.0, 0
     for _ in range(repeat):
         obs, r, c, term, trunc, info = env.step(action)
         total_r += float(r)
         total_c += float(c)
+        goals += int(bool(info.get("goal_met", False)))
         if term or trunc:
             break
+    info = {**info, "goal_met": goals > 0, "goals_met": goals}
     return obs, total_r, total_c, term, trunc, info
 
 
@@ -202,7 +208,7 @@ def run_episode(
         n = min(action_repeat, max_env_steps - steps)
         obs, r, c, term, trunc, info = repeat_step(env, a, n)
         steps += n
-        goals += int(info.get("goal_met", False))
+        goals += info["goals_met"]
         obs_l.append(obs.astype(np.float32))
         act_l.append(a)
         rew_l.append(r)
@@ -273,7 +279,7 @@ def run_episodes_vectorized(
             o, rew, c, term, trunc, info = repeat_step(envs[i], a, n)
             obs[i] = o.astype(np.float32)
             r["steps"] += n
-            r["goals"] += int(info.get("goal_met", False))
+            r["goals"] += info["goals_met"]
             r["obs"].append(obs[i])
             r["act"].append(a)
             r["rew"].append(rew)

@@ -84,3 +84,19 @@ def test_vectorized_collection_matches_sequential_episodes():
         assert ep.env_steps == ref.env_steps == 60
         assert np.allclose(ep.obs, ref.obs) and np.allclose(ep.costs, ref.costs)
         assert np.allclose(ep.priv, ref.priv)
+
+
+def test_repeat_step_counts_goals_reached_on_any_repeated_step():
+    from samil_core.envs import repeat_step
+
+    class Scripted:  # goal met on the second of three repeated steps only
+        def __init__(self):
+            self.t = 0
+
+        def step(self, action):
+            self.t += 1
+            info = {"goal_met": True} if self.t == 2 else {}
+            return np.zeros(60), 1.0, 0.0, False, False, info
+
+    obs, r, c, term, trunc, info = repeat_step(Scripted(), np.zeros(2), 3)
+    assert r == 3.0 and info["goals_met"] == 1 and info["goal_met"]
