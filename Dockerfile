@@ -14,13 +14,13 @@ RUN apt-get update && apt-get install -y --no-install-recommends \
     && rm -rf /var/lib/apt/lists/*
 
 WORKDIR /app
-# CPU torch wheel keeps the image small; the rest from PyPI as pinned in pyproject.toml
+# Everything from PyPI as pinned in pyproject.toml (torch from PyPI is a CUDA build; it runs
+# on the CPU as is)
 COPY pyproject.toml README.md ./
 COPY samil_core ./samil_core
 COPY app ./app
 COPY clients ./clients
-RUN pip install --index-url https://download.pytorch.org/whl/cpu "torch>=2.3,<2.6" \
-    && pip install .
+RUN pip install .
 COPY models ./models
 COPY scripts/serve.sh ./scripts/serve.sh
 
