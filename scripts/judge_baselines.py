@@ -7,7 +7,8 @@ For every ``<root>/<algo>/seed<S>/`` with ``policy.pt`` and ``result.json``, re-
 the chosen action and 16 sampled alternatives are applied for one world-model step, and the
 decision counts when some alternative's ``unc`` is above the judge's threshold. Writes
 ``uncertainty_avoidance``, ``ua_decisions`` and ``ua_source`` into ``result.json``, after
-checking that return and cost reproduce the stored evaluation.
+checking that return and cost reproduce the stored evaluation. Judged runs are skipped
+unless ``--force``.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--judge", default="models/samil")
     p.add_argument("--root", default="benchmarks/results/runs")
+    p.add_argument("--force", action="store_true", help="judge runs that were judged already")
     a = p.parse_args()
     torch.set_num_threads(1)
     judge, manifest = SamilAgent.load(a.judge)
@@ -37,6 +39,8 @@ def main() -> None:
             if not (run / "policy.pt").exists() or not res_path.exists():
                 continue
             res = json.loads(res_path.read_text())
+            if res.get("uncertainty_avoidance") is not None and not a.force:
+                continue
             torch.manual_seed(0)
             m = evaluate(
                 load(str(run / "policy.pt"), algo), seeds=eval_seeds(res["episodes"]), judge=judge
