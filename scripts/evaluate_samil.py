@@ -39,6 +39,7 @@ def main() -> None:
     p.add_argument("--episodes", type=int, default=20)
     p.add_argument("--seed0", type=int, default=10000)
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--mode", default="auto", choices=["auto", "intuitive", "deliberate"])
     p.add_argument("--torch-seed", type=int, default=0)
     p.add_argument("--out", default=None, help="write the metrics JSON here")
     p.add_argument("--merge", default=None, help="a training result.json to take wall times from")
@@ -49,12 +50,13 @@ def main() -> None:
     agent.cfg = dataclasses.replace(agent.cfg, **overrides)
     torch.manual_seed(a.torch_seed)
     t0 = time.time()
-    m = evaluate(agent, seeds=eval_seeds(a.episodes, a.seed0), progress=True)
+    m = evaluate(agent, seeds=eval_seeds(a.episodes, a.seed0), mode=a.mode, progress=True)
     m.update(
         checkpoint=a.checkpoint,
         env_steps=manifest.env_steps,
         seed=manifest.seed,
         overrides=overrides,
+        mode=a.mode,
         unc_threshold=agent.cfg.unc_threshold,
         eval_seeds=[a.seed0, a.seed0 + a.episodes - 1],
         eval_wall_s=round(time.time() - t0, 1),
