@@ -43,7 +43,8 @@ def train_kwargs(cfg: dict[str, Any], out: Path) -> dict[str, Any]:
     kw: dict[str, Any] = {
         "preset": cfg["preset"],
         "seed": cfg["seed"],
-        "out": str(out),
+        "out": str(out),  # result, curve, log
+        "work": str(out),  # state.pt and checkpoint/: the job's own directory, never the repo's
         "score_source": cfg["score_source"],
         "threads": 1,
         "progress": True,
