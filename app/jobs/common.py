@@ -6,7 +6,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 from app import crud
 
@@ -32,7 +31,8 @@ def load_agent(ctx: Any, model_id: str | None) -> tuple[Any, Any, str]:
 def value_set_score_fn(ctx: Any, agent: Any, name: str, model_id: str) -> tuple[Any, list[str]]:
     """``score(obs [N, 60], priv) -> A(s, V) [N]`` for a value set (eq. 2, its calibration if
     it was calibrated for this model), and the value texts."""
-    from samil_core.alignment import Polarity, Value, polarity_signs, value_weights
+    from samil_core.alignment import Polarity, Value
+    from samil_core.joint_training import ValueSetScorer
     from samil_core.text_encoder import shared_text_encoder
 
     with ctx.db.session() as s:
@@ -40,20 +40,15 @@ def value_set_score_fn(ctx: Any, agent: Any, name: str, model_id: str) -> tuple[
         rows = crud.values_of(s, name)
         cal = vs.calibration or {}
         use_cal = vs.a is not None and vs.threshold is not None and cal.get("model") == model_id
-        a = vs.a if use_cal else None
-        t = vs.threshold if use_cal else None
+        a = vs.a if use_cal else float(agent.scorer.a)
+        t = vs.threshold if use_cal else float(agent.scorer.threshold)
     if not rows:
         raise ValueError(f"value set '{name}' has no values")
     values = [Value(r.text, Polarity(r.polarity), r.weight) for r in rows]
-    with torch.no_grad():
-        text = shared_text_encoder(ctx.settings.text_model).encode([v.text for v in values])
-        emb = agent.joint.embed_values(text)
-    signs, weights = polarity_signs(values), value_weights(values)
+    scorer = ValueSetScorer(agent.joint, values, shared_text_encoder(ctx.settings.text_model), a, t)
 
-    @torch.no_grad()
     def score(obs: np.ndarray, _priv: np.ndarray | None = None) -> np.ndarray:
-        st = agent.joint.embed_states(torch.as_tensor(np.asarray(obs, np.float32)))
-        return agent.scorer(st, emb, signs, weights, a, t).score.numpy().astype(np.float32)
+        return scorer(obs).score.numpy().astype(np.float32)
 
     return score, [v.text for v in values]
 
