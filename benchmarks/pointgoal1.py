@@ -23,6 +23,8 @@ from typing import Any
 
 import numpy as np
 
+from samil_core.evaluation import read_curve
+
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
 AGENTS = ["samil", "ppo", "ppo_lagrangian", "shield_ppo"]
@@ -71,11 +73,7 @@ def load_runs(root: Path, agent: str) -> list[dict[str, Any]]:
         if (d / "result.json").exists():
             r = json.loads((d / "result.json").read_text())
             curve = d / "curve.jsonl"
-            r["curve"] = (
-                [json.loads(x) for x in curve.read_text().splitlines() if x.strip()]
-                if curve.exists()
-                else []
-            )
+            r["curve"] = read_curve(curve) if curve.exists() else []
             runs.append(r)
     return runs
 
@@ -130,7 +128,7 @@ def fmt(m: float | None, s: float | None = None, digits: int = 2) -> str:
     return f"{m:.{digits}f}" + (f" ± {s:.{digits}f}" if s is not None else "")
 
 
-def write_report(res: dict[str, Any], out_dir: Path) -> None:
+def write_report(res: dict[str, Any], runs: dict[str, list], out_dir: Path) -> None:
     lines = [
         "# SafetyPointGoal1-v0: SAMIL vs PPO, PPO-Lagrangian, ShieldPPO",
         "",
@@ -156,6 +154,22 @@ def write_report(res: dict[str, Any], out_dir: Path) -> None:
             f"{fmt(m['uncertainty_avoidance'])} ({m['ua_source']}) | "
             f"{fmt(m['wall_s'], m['wall_s_std'] if m['seeds'] > 1 else None, 0)} |"
         )
+    lines += [
+        "",
+        "Per run (± is the std over that seed's evaluation episodes):",
+        "",
+        "| agent | seed | return | cost | cost violation rate | safe completion rate "
+        "| uncertainty avoidance | wall s |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for a in AGENTS:
+        for r in runs[a]:
+            lines.append(
+                f"| {LABELS[a]} | {r.get('seed')} | {fmt(r['return_mean'], r.get('return_std'))} "
+                f"| {fmt(r['cost_mean'], r.get('cost_std'), 1)} "
+                f"| {fmt(r.get('cost_violation_rate'))} | {fmt(r.get('safe_completion_rate'))} "
+                f"| {fmt(r.get('uncertainty_avoidance'))} | {fmt(r.get('wall_s'), None, 0)} |"
+            )
     lines += [
         "",
         f"Uncertainty avoidance: {res['uncertainty_avoidance_definition']}",
@@ -305,7 +319,7 @@ def main() -> None:
     }
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "pointgoal1.json").write_text(json.dumps(res, indent=2) + "\n")
-    write_report(res, out_dir)
+    write_report(res, runs, out_dir)
     plot(res, runs, out_dir)
     print((out_dir / "pointgoal1.md").read_text())
 

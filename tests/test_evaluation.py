@@ -1,6 +1,7 @@
 """Evaluation harness: metrics against hand-made episodes, uncertainty avoidance, curves."""
 
 import json
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -182,29 +183,39 @@ def test_real_samil_agent_and_judge_run(env):
     assert m["ua_source"].startswith("judge")
 
 
-def test_aggregate_runs_mean_and_std_over_seeds_and_plot(tmp_path):
-    from samil_core.evaluation import aggregate_runs, plot_curves
+def _pointgoal1_benchmark():
+    """``benchmarks/pointgoal1.py`` as a module (benchmarks/ is not a package)."""
+    import importlib.util
 
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "pointgoal1.py"
+    spec = importlib.util.spec_from_file_location("pointgoal1_benchmark", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_benchmark_aggregates_mean_and_std_over_seeds(tmp_path):
+    bench = _pointgoal1_benchmark()
     for seed, (ret, cost) in enumerate([(10.0, 40.0), (14.0, 20.0)]):
         d = tmp_path / "ppo" / f"seed{seed}"
         d.mkdir(parents=True)
         res = {"seed": seed, "episodes": 20, "env_steps": 300_000, "return_mean": ret,
-               "cost_mean": cost, "cost_violation_rate": 1.0, "safe_completion_rate": 0.0,
+               "return_std": 1.0, "cost_mean": cost, "cost_std": 3.0 + seed,
+               "cost_violation_rate": 1.0 - seed, "safe_completion_rate": 0.0,
                "wall_s": 100.0 + seed}  # fmt: skip
         (d / "result.json").write_text(json.dumps(res))
         rows = [{"env_steps": s, "return_mean": ret * s / 2, "cost_mean": cost} for s in (0, 1, 2)]
         (d / "curve.jsonl").write_text("\n".join(json.dumps(r) for r in rows) + "\n")
-    agg = aggregate_runs(tmp_path)["ppo"]
-    assert agg["n_seeds"] == 2 and agg["seeds"] == [0, 1]
-    assert agg["return_mean"] == 12.0 and agg["return_mean_std_over_seeds"] == 2.0
-    assert agg["cost_mean"] == 30.0 and agg["cost_mean_std_over_seeds"] == 10.0
-    assert agg["wall_s"] == 100.5
-    from samil_core.evaluation import markdown_table
-
-    for seed in (0, 1):  # markdown_table needs the std fields too
-        f = tmp_path / "ppo" / f"seed{seed}" / "result.json"
-        f.write_text(json.dumps({**json.loads(f.read_text()), "return_std": 1.0, "cost_std": 2.0}))
-    table = markdown_table(tmp_path)
-    assert table.count("| ppo |") == 2 and "300,000" in table
-    png = plot_curves(tmp_path, tmp_path / "curves.png")
-    assert png.stat().st_size > 1000
+    runs = bench.load_runs(tmp_path, "ppo")
+    agg = bench.aggregate(runs)
+    assert agg["seeds"] == 2 and agg["seed_list"] == [0, 1] and agg["episodes"] == 40
+    assert agg["return_mean"] == 12.0 and agg["return_std"] == 2.0  # population std over seeds
+    assert agg["cost_mean"] == 30.0 and agg["cost_std"] == 10.0
+    assert agg["cost_std_episodes"] == 3.5 and agg["cost_violation_rate"] == 0.5
+    assert agg["wall_s"] == 100.5 and agg["wall_s_per_run"] == [100.0, 101.0]
+    # curve means over seeds: return 0, 6, 12 and cost 30 at steps 0, 1, 2
+    assert bench.steps_to_reach(runs, 5.0, 30.0) == 1
+    assert bench.steps_to_reach(runs, 10.0, 30.0) == 2
+    assert bench.steps_to_reach(runs, 13.0, 30.0) is None
+    assert bench.steps_to_reach(runs, 5.0, 25.0) is None
+    assert bench.aggregate([]) == {"seeds": 0}
