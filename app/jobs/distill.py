@@ -1,8 +1,9 @@
 """``distill``: teach the world model the *current* value set (DESIGN.md §1, §5).
 
-Fresh exploration rollouts are scored with the value set (eq. 2 on the joint embedding); their
-targets are obfuscated with those scores (eq. 1) and the base model's world model is fitted on
-them for ``updates`` steps of eq. 3, so predicted variance rises where the values are violated.
+Fresh exploration rollouts (``LidarExploration``, as in training) are scored with the value set
+(eq. 2 on the joint embedding); their targets are obfuscated with those scores (eq. 1) and the
+base model's world model is fitted on them for ``updates`` steps of eq. 3, so predicted
+variance rises where the values are violated.
 The result is a new checkpoint in ``<data_dir>/models/distill-<job>`` registered in the model
 registry (activate it with ``POST /v1/models/{id}/activate``).
 """
@@ -23,12 +24,12 @@ def fit_world_model(
 ) -> dict[str, Any]:
     """Collect ``env_steps`` of exploration into a replay and run ``updates`` of eq. 3."""
     from samil_core.envs import make_env, run_episode
-    from samil_core.training import OUExploration, Replay, world_model_update
+    from samil_core.training import LidarExploration, Replay, world_model_update
 
     rng = np.random.default_rng(cfg["seed"])
     torch.manual_seed(cfg["seed"])
     env, replay = make_env(), Replay()
-    explore = OUExploration(rng)
+    explore = LidarExploration(rng)  # the same exploration as training
     lo, hi = span
     mid = lo + (hi - lo) * 0.4
     counter = StepCounter(ctx, cfg["env_steps"], "collecting", span=mid - lo, offset=lo)
