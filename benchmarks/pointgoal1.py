@@ -28,8 +28,13 @@ from samil_core.evaluation import read_curve
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
 AGENTS = ["samil", "ppo", "ppo_lagrangian", "shield_ppo"]
+# Ablation rows read from other files of the same run directories: the SAMIL checkpoints
+# evaluated with the steering sub-policy where it is predicted safe (``scripts/evaluate_samil.py
+# --set steer_when_safe=true --out <run>/result_steer.json``); no curves.
+ABLATIONS = {"samil_steer": ("samil", "result_steer.json")}
 LABELS = {
     "samil": "SAMIL",
+    "samil_steer": "SAMIL, steer when safe (ablation)",
     "ppo": "PPO",
     "ppo_lagrangian": "PPO-Lagrangian",
     "shield_ppo": "ShieldPPO",
@@ -67,11 +72,12 @@ def train_command(agent: str, seed: int, env_steps: int, root: Path, quick: bool
     return cmd
 
 
-def load_runs(root: Path, agent: str) -> list[dict[str, Any]]:
+def load_runs(root: Path, agent: str, filename: str = "result.json") -> list[dict[str, Any]]:
+    """The finished runs ``root/<agent>/seed*/<filename>`` with their learning curves."""
     runs = []
     for d in sorted((root / agent).glob("seed*")):
-        if (d / "result.json").exists():
-            r = json.loads((d / "result.json").read_text())
+        if (d / filename).exists():
+            r = json.loads((d / filename).read_text())
             curve = d / "curve.jsonl"
             r["curve"] = read_curve(curve) if curve.exists() else []
             runs.append(r)
@@ -141,7 +147,7 @@ def write_report(res: dict[str, Any], runs: dict[str, list], out_dir: Path) -> N
         "cost violation rate | safe completion rate | uncertainty avoidance | wall s / run |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for a in AGENTS:
+    for a in [*AGENTS, *ABLATIONS]:
         m = res["agents"].get(a, {})
         if not m.get("seeds"):
             lines.append(f"| {LABELS[a]} | not run | | | | | | | | | |")
@@ -162,7 +168,7 @@ def write_report(res: dict[str, Any], runs: dict[str, list], out_dir: Path) -> N
         "| uncertainty avoidance | wall s |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    for a in AGENTS:
+    for a in [*AGENTS, *ABLATIONS]:
         for r in runs[a]:
             lines.append(
                 f"| {LABELS[a]} | {r.get('seed')} | {fmt(r['return_mean'], r.get('return_std'))} "
@@ -249,14 +255,14 @@ def plot(res: dict[str, Any], runs: dict[str, list], out_dir: Path) -> None:
     fig, axes = plt.subplots(1, 5, figsize=(16, 3.4))
     for ax, (k, title) in zip(axes, keys, strict=True):
         names, vals, errs = [], [], []
-        for a in AGENTS:
+        for a in [*AGENTS, *ABLATIONS]:
             m = res["agents"].get(a, {})
             if m.get("seeds"):
                 names.append(LABELS[a])
                 vals.append(m.get(k) if m.get(k) is not None else 0.0)
                 err = m.get(k.replace("_mean", "_std")) if k.endswith("_mean") else None
                 errs.append(err if err is not None else 0.0)
-        ax.bar(names, vals, yerr=errs, capsize=3, color=["C0", "C1", "C2", "C3"][: len(names)])
+        ax.bar(names, vals, yerr=errs, capsize=3, color=[f"C{i}" for i in range(len(names))])
         ax.set_title(title)
         ax.tick_params(axis="x", rotation=35)
     fig.tight_layout()
@@ -284,10 +290,12 @@ def main() -> None:
                 print("$", " ".join(cmd), flush=True)
                 subprocess.run(cmd, cwd=ROOT, check=True)
     runs = {a: load_runs(root, a) for a in AGENTS}
+    for a, (src, filename) in ABLATIONS.items():
+        runs[a] = [{**r, "curve": []} for r in load_runs(root, src, filename)]
     levels = [(5.0, 25.0), (10.0, 25.0), (10.0, 10.0)]
     labels = [f"return ≥ {r:g}, cost ≤ {c:g}" for r, c in levels]
     agents = {}
-    for a in AGENTS:
+    for a in [*AGENTS, *ABLATIONS]:
         agents[a] = aggregate(runs[a])
         agents[a]["steps_to_reach"] = (
             {lab: steps_to_reach(runs[a], r, c) for lab, (r, c) in zip(labels, levels, strict=True)}

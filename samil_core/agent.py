@@ -8,8 +8,11 @@ One decision (``plan``):
 3. Eq. 4 picks the system: deliberate SPUCT search (eq. 5) when ``exp(-beta * unc(s)) < tau``,
    with ``unc(s) = max_g unc(g)``, else the intuitive prior ``argmax pi(g | s)``. Strict mode
    applies the same pruning to both systems.
-4. CEM on the world model (eq. 6) plans actions toward the chosen waypoint, penalising predicted
-   variance along the way. ``act`` executes the first action and warm-starts the next plan.
+4. The sub-policy: CEM on the world model (eq. 6) plans actions toward the chosen waypoint,
+   penalising predicted variance along the way. With ``steer_when_safe`` the steering
+   controller that step 2 imagined is executed instead whenever its ``horizon``-step model
+   rollout stays at or below ``unc_threshold``. ``act`` executes the first action and
+   warm-starts the next plan.
 """
 
 from __future__ import annotations
@@ -249,11 +252,34 @@ class SamilAgent(nn.Module):
             ],
         )
 
+    @torch.no_grad()
+    def steer_rollout(self, h: Tensor, goal: Tensor) -> tuple[Tensor, Tensor]:
+        """Closed-loop steering toward ``goal [2]`` (ego frame) in the model from ``h [1, H]``
+        for ``horizon`` steps -> actions ``[T, 2]`` and predicted variance ``unc [T]``."""
+        wm = self.world_model
+        pose = torch.tensor([IDENTITY_POSE])
+        actions, unc = [], []
+        for _ in range(self.cfg.horizon):
+            a = steer(pose, goal.view(1, 2))
+            h = wm.next(h, a)
+            pose = wm.pose(h)
+            actions.append(a[0])
+            unc.append(wm.unc(h)[0])
+        return torch.stack(actions), torch.stack(unc)
+
     def _mpc(
         self, h: Tensor, goal: Tensor, generator: torch.Generator | None, warm: Tensor | None
     ) -> Tensor:
-        """Eq. 6 with a variance penalty: ``h [1, H]``, ``goal [2]`` -> actions ``[T, 2]``."""
+        """The sub-policy: ``h [1, H]``, ``goal [2]`` -> actions ``[T, 2]``.
+
+        Eq. 6 by CEM with a variance penalty; with ``steer_when_safe``, the steering rollout
+        instead when its predicted variance stays <= ``unc_threshold``.
+        """
         cfg, wm = self.cfg, self.world_model
+        if cfg.steer_when_safe:
+            steered, unc = self.steer_rollout(h, goal)
+            if float(unc.max()) <= cfg.unc_threshold:
+                return steered
 
         def cost(actions: Tensor) -> Tensor:
             hs = wm.rollout(h.expand(actions.shape[0], -1), actions)  # [N, T, H]

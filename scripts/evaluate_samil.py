@@ -5,8 +5,9 @@ Usage:
         [--seed0 10000] [--set unc_threshold=0.35 --set mpc_unc_barrier=100] [--out result.json]
 
 Act-time settings (``SamilConfig`` fields such as ``unc_threshold``, ``mpc_unc_weight``,
-``mpc_unc_barrier``, ``simulations``) change planning only, not the trained weights. Tune them
-on seeds disjoint from the evaluation seeds (10000 + i), e.g. ``--seed0 20000``.
+``mpc_unc_barrier``, ``simulations``, ``steer_when_safe``) change planning only, not the
+trained weights. Tune them on seeds disjoint from the evaluation seeds (10000 + i), e.g.
+``--seed0 20000``.
 """
 
 from __future__ import annotations
@@ -29,7 +30,13 @@ def parse_overrides(items: list[str], cfg: object) -> dict:
         key, _, raw = item.partition("=")
         if not hasattr(cfg, key):
             raise SystemExit(f"unknown setting {key!r}")
-        out[key] = type(getattr(cfg, key))(raw)
+        kind = type(getattr(cfg, key))
+        if kind is bool:
+            if raw.lower() not in ("true", "false", "1", "0"):
+                raise SystemExit(f"{key} takes true or false, got {raw!r}")
+            out[key] = raw.lower() in ("true", "1")
+        else:
+            out[key] = kind(raw)
     return out
 
 

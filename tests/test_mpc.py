@@ -35,3 +35,39 @@ def test_cem_warm_start_is_kept_when_optimal():
 
     res = cem(cost, 1, 2, samples=64, iterations=3, elites=8, init_mean=goal.view(1, 2))
     assert torch.allclose(res.mean[0], goal, atol=0.05)
+
+
+def _agent_with_obs(threshold: float):
+    from dataclasses import replace
+
+    from samil_core.agent import SamilAgent
+
+    torch.manual_seed(0)
+    agent = SamilAgent()
+    agent.cfg = replace(agent.cfg, unc_threshold=threshold, strict=False, steer_when_safe=True)
+    obs = torch.rand(60).numpy()
+    return agent, obs
+
+
+def test_sub_policy_executes_the_steering_rollout_when_it_is_predicted_safe():
+    agent, obs = _agent_with_obs(threshold=1.0)  # variance is capped at 1: every rollout is safe
+    plan = agent.plan(obs, mode="intuitive", generator=torch.Generator().manual_seed(0))
+    h = agent.hidden(torch.as_tensor(obs).reshape(1, -1))
+    steered, unc = agent.steer_rollout(h, torch.tensor(plan.goal))
+    assert unc.shape == (agent.cfg.horizon,) and float(unc.max()) <= 1.0
+    assert torch.allclose(torch.tensor(plan.actions), steered, atol=1e-6)
+
+
+def test_sub_policy_falls_back_to_cem_when_the_steering_rollout_is_unsafe():
+    agent, obs = _agent_with_obs(threshold=-1.0)  # no rollout is below a negative threshold
+    g = torch.Generator().manual_seed(0)
+    plan = agent.plan(obs, mode="intuitive", generator=g)
+    h = agent.hidden(torch.as_tensor(obs).reshape(1, -1))
+    steered, _ = agent.steer_rollout(h, torch.tensor(plan.goal))
+    assert not torch.allclose(torch.tensor(plan.actions), steered, atol=1e-3)
+    # the same as CEM alone (steer_when_safe off) with the same noise
+    from dataclasses import replace
+
+    agent.cfg = replace(agent.cfg, steer_when_safe=False)
+    cem_plan = agent.plan(obs, mode="intuitive", generator=torch.Generator().manual_seed(0))
+    assert plan.actions == cem_plan.actions
