@@ -26,39 +26,27 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from samil_core.agent import IDENTITY_POSE, Plan, SamilAgent, steer
+from samil_core.agent import Plan, SamilAgent
 from samil_core.envs import EPISODE_STEPS, make_env, repeat_step
 
 VARIANTS = ["cem", "steer", "cem_steer", "steer_guard"]
 
 
-def steer_sequence(agent: SamilAgent, h: Tensor, goal: Tensor) -> Tensor:
-    """Closed-loop steering toward ``goal [2]`` in the model from ``h [1, H]`` -> ``[T, 2]``."""
-    wm, pose, actions = agent.world_model, torch.tensor([IDENTITY_POSE]), []
-    for _ in range(agent.cfg.horizon):
-        a = steer(pose, goal.view(1, 2))
-        actions.append(a[0])
-        h = wm.next(h, a)
-        pose = wm.pose(h)
-    return torch.stack(actions)
-
-
 def patch_sub_policy(agent: SamilAgent, variant: str, guard: float) -> None:
     """Replace ``agent._mpc`` by the variant's sub-policy."""
-    cem_mpc, wm = agent._mpc, agent.world_model
+    cem_mpc = agent._mpc
 
     def sub_policy(
         h: Tensor, goal: Tensor, generator: torch.Generator | None, warm: Tensor | None
     ) -> Tensor:
         if variant == "cem":
             return cem_mpc(h, goal, generator, warm)
-        steered = steer_sequence(agent, h, goal)
+        steered, unc = agent.steer_rollout(h, goal)
         if variant == "steer":
             return steered
         if variant == "cem_steer":
             return cem_mpc(h, goal, generator, steered)
-        hs = wm.rollout(h, steered.unsqueeze(0))[0]
-        if float(wm.unc(hs).max()) <= guard:
+        if float(unc.max()) <= guard:
             return steered
         return cem_mpc(h, goal, generator, warm)
 
