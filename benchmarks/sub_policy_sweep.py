@@ -10,6 +10,8 @@ Variants (the goal choice, eq. 4-5, is the agent's own in all of them):
   cem_steer       CEM warm-started from that steering rollout
   steer_guard     the steering rollout when its max predicted variance is <= ``--guard``, else
                   CEM (= ``steer_when_safe=True`` with guard = ``unc_threshold``)
+  steer_latch     steer_guard, but after a CEM fallback the next ``segment_steps`` decisions
+                  use CEM too (no immediate return to steering at the edge of the safe region)
   ``<variant>_hold``  also keep the chosen goal for ``segment_steps`` decisions unless it is pruned
 
 Episode ``i`` runs env seed ``seed0 + i`` with a CEM generator seeded with the same number.
@@ -29,12 +31,13 @@ from torch import Tensor
 from samil_core.agent import Plan, SamilAgent
 from samil_core.envs import EPISODE_STEPS, make_env, repeat_step
 
-VARIANTS = ["cem", "steer", "cem_steer", "steer_guard"]
+VARIANTS = ["cem", "steer", "cem_steer", "steer_guard", "steer_latch"]
 
 
-def patch_sub_policy(agent: SamilAgent, variant: str, guard: float) -> None:
-    """Replace ``agent._mpc`` by the variant's sub-policy."""
+def patch_sub_policy(agent: SamilAgent, variant: str, guard: float) -> dict[str, int]:
+    """Replace ``agent._mpc`` by the variant's sub-policy; returns its state (reset per episode)."""
     cem_mpc = agent._mpc
+    latch = {"left": 0}  # steer_latch: CEM decisions still to go
 
     def sub_policy(
         h: Tensor, goal: Tensor, generator: torch.Generator | None, warm: Tensor | None
@@ -46,11 +49,16 @@ def patch_sub_policy(agent: SamilAgent, variant: str, guard: float) -> None:
             return steered
         if variant == "cem_steer":
             return cem_mpc(h, goal, generator, steered)
+        if variant == "steer_latch" and latch["left"] > 0:
+            latch["left"] -= 1
+            return cem_mpc(h, goal, generator, warm)
         if float(unc.max()) <= guard:
             return steered
+        latch["left"] = agent.cfg.segment_steps
         return cem_mpc(h, goal, generator, warm)
 
     agent._mpc = sub_policy
+    return latch
 
 
 class GoalHold:
@@ -104,12 +112,13 @@ def main() -> None:
     cfg = agent.cfg
     base = a.variant.removesuffix("_hold")
     guard = cfg.unc_threshold if a.guard is None else a.guard
-    patch_sub_policy(agent, base, guard)
+    latch = patch_sub_policy(agent, base, guard)
     hold = GoalHold(agent, cfg.segment_steps) if a.variant.endswith("_hold") else None
     env, rows, t0 = make_env(), [], time.time()
     for seed in range(a.seed0, a.seed0 + a.episodes):
         obs, _ = env.reset(seed=seed)
         agent.reset()
+        latch["left"] = 0
         if hold is not None:
             hold.reset()
         gen = torch.Generator().manual_seed(seed)
@@ -124,7 +133,7 @@ def main() -> None:
         print(a.variant, seed, round(ret, 2), cost, goals, flush=True)
     res = {
         "variant": a.variant,
-        "guard": guard if base == "steer_guard" else None,
+        "guard": guard if base in ("steer_guard", "steer_latch") else None,
         "checkpoint": a.checkpoint,
         "env_steps": manifest.env_steps,
         "episodes": rows,
