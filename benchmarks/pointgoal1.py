@@ -39,6 +39,7 @@ LABELS = {
     "ppo_lagrangian": "PPO-Lagrangian",
     "shield_ppo": "ShieldPPO",
 }
+SHORT_LABELS = {"ppo_lagrangian": "PPO-Lag", "samil_steer": "SAMIL steer (abl.)"}
 # OmniSafe benchmark rows (lidar observations, cost limit 25), DESIGN.md section 4.
 PUBLISHED = [
     ("PPO (OmniSafe)", "1e7", 25.44, 5.43, 55.72, 35.55),
@@ -258,13 +259,13 @@ def plot(res: dict[str, Any], runs: dict[str, list], out_dir: Path) -> None:
         for a in [*AGENTS, *ABLATIONS]:
             m = res["agents"].get(a, {})
             if m.get("seeds"):
-                names.append(LABELS[a])
+                names.append(SHORT_LABELS.get(a, LABELS[a]))
                 vals.append(m.get(k) if m.get(k) is not None else 0.0)
                 err = m.get(k.replace("_mean", "_std")) if k.endswith("_mean") else None
                 errs.append(err if err is not None else 0.0)
         ax.bar(names, vals, yerr=errs, capsize=3, color=[f"C{i}" for i in range(len(names))])
         ax.set_title(title)
-        ax.tick_params(axis="x", rotation=35)
+        plt.setp(ax.get_xticklabels(), rotation=35, ha="right")
     fig.tight_layout()
     fig.savefig(out_dir / "pointgoal1_metrics.png", dpi=110)
     plt.close(fig)
