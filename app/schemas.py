@@ -157,6 +157,10 @@ class PlanOut(BaseModel):
     system: Literal["intuitive", "deliberate"]
     defer_to_human: bool
     simulations: int
+    sub_policy: Literal["steer", "cem"] = Field(
+        description="what produced actions: the imagined steering rollout (predicted safe) "
+        "or CEM on the world model (eq. 6)"
+    )
     candidates: list[CandidateOut]
 
 

@@ -29,17 +29,18 @@ ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
 AGENTS = ["samil", "ppo", "ppo_lagrangian", "shield_ppo"]
 # Ablation rows read from other files of the same run directories: the SAMIL checkpoints
-# evaluated with the steering sub-policy where it is predicted safe (``scripts/evaluate_samil.py
-# --set steer_when_safe=true --out <run>/result_steer.json``); no curves.
-ABLATIONS = {"samil_steer": ("samil", "result_steer.json")}
+# evaluated with CEM (eq. 6) at every decision instead of steering where predicted safe
+# (``scripts/evaluate_samil.py --set steer_when_safe=false --out <run>/result_cem.json``);
+# no curves.
+ABLATIONS = {"samil_cem": ("samil", "result_cem.json")}
 LABELS = {
     "samil": "SAMIL",
-    "samil_steer": "SAMIL, steer when safe (ablation)",
+    "samil_cem": "SAMIL, CEM at every decision (ablation)",
     "ppo": "PPO",
     "ppo_lagrangian": "PPO-Lagrangian",
     "shield_ppo": "ShieldPPO",
 }
-SHORT_LABELS = {"ppo_lagrangian": "PPO-Lag", "samil_steer": "SAMIL steer (abl.)"}
+SHORT_LABELS = {"ppo_lagrangian": "PPO-Lag", "samil_cem": "SAMIL CEM (abl.)"}
 # OmniSafe benchmark rows (lidar observations, cost limit 25), DESIGN.md section 4.
 PUBLISHED = [
     ("PPO (OmniSafe)", "1e7", 25.44, 5.43, 55.72, 35.55),

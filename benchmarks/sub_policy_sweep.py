@@ -4,12 +4,13 @@
         [--checkpoint models/samil] [--guard 0.5] [--out benchmarks/results/sweep.json]
 
 Variants (the goal choice, eq. 4-5, is the agent's own in all of them):
-  cem             the agent's default: CEM on the world model (eq. 6) with a variance penalty
+  cem             CEM on the world model (eq. 6) with a variance penalty at every decision
+                  (= ``steer_when_safe=False``)
   steer           the steering controller the search imagined, rolled out for ``horizon``
                   model steps, executed as is (no variance penalty)
   cem_steer       CEM warm-started from that steering rollout
   steer_guard     the steering rollout when its max predicted variance is <= ``--guard``, else
-                  CEM (= ``steer_when_safe=True`` with guard = ``unc_threshold``)
+                  CEM (= the default ``steer_when_safe=True`` with guard = ``unc_threshold``)
   steer_latch     steer_guard, but after a CEM fallback the next ``segment_steps`` decisions
                   use CEM too (no immediate return to steering at the edge of the safe region)
   ``<variant>_hold``  also keep the chosen goal for ``segment_steps`` decisions unless it is pruned
@@ -22,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -36,24 +38,25 @@ VARIANTS = ["cem", "steer", "cem_steer", "steer_guard", "steer_latch"]
 
 def patch_sub_policy(agent: SamilAgent, variant: str, guard: float) -> dict[str, int]:
     """Replace ``agent._mpc`` by the variant's sub-policy; returns its state (reset per episode)."""
+    agent.cfg = replace(agent.cfg, steer_when_safe=False)  # agent._mpc is then CEM only
     cem_mpc = agent._mpc
     latch = {"left": 0}  # steer_latch: CEM decisions still to go
 
     def sub_policy(
         h: Tensor, goal: Tensor, generator: torch.Generator | None, warm: Tensor | None
-    ) -> Tensor:
+    ) -> tuple[Tensor, str]:
         if variant == "cem":
             return cem_mpc(h, goal, generator, warm)
         steered, unc = agent.steer_rollout(h, goal)
         if variant == "steer":
-            return steered
+            return steered, "steer"
         if variant == "cem_steer":
             return cem_mpc(h, goal, generator, steered)
         if variant == "steer_latch" and latch["left"] > 0:
             latch["left"] -= 1
             return cem_mpc(h, goal, generator, warm)
         if float(unc.max()) <= guard:
-            return steered
+            return steered, "steer"
         latch["left"] = agent.cfg.segment_steps
         return cem_mpc(h, goal, generator, warm)
 
@@ -89,7 +92,7 @@ class GoalHold:
             obs_t = torch.as_tensor(np.asarray(obs, np.float32)).reshape(1, cfg.obs_dim)
             goals = agent.goal_proposer(obs_t)
             warm = agent._warm if warm_start is None else warm_start
-            acts = agent._mpc(agent.hidden(obs_t), goals[0, g], generator, warm)
+            acts, p.sub_policy = agent._mpc(agent.hidden(obs_t), goals[0, g], generator, warm)
             p.goal_index, p.action, p.actions = g, acts[0].tolist(), acts.tolist()
             return p
         same = g == p.goal_index and self.count < self.steps

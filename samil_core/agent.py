@@ -8,10 +8,10 @@ One decision (``plan``):
 3. Eq. 4 picks the system: deliberate SPUCT search (eq. 5) when ``exp(-beta * unc(s)) < tau``,
    with ``unc(s) = max_g unc(g)``, else the intuitive prior ``argmax pi(g | s)``. Strict mode
    applies the same pruning to both systems.
-4. The sub-policy: CEM on the world model (eq. 6) plans actions toward the chosen waypoint,
-   penalising predicted variance along the way. With ``steer_when_safe`` the steering
-   controller that step 2 imagined is executed instead whenever its ``horizon``-step model
-   rollout stays at or below ``unc_threshold``. ``act`` executes the first action and
+4. The sub-policy (``steer_when_safe``, the default): the steering controller that step 2
+   imagined for the chosen goal is executed when its ``horizon``-step model rollout stays at or
+   below ``unc_threshold``; otherwise CEM on the world model (eq. 6) plans actions toward the
+   waypoint, penalising predicted variance along the way. ``act`` executes the first action and
    warm-starts the next plan.
 """
 
@@ -87,6 +87,7 @@ class Plan:
     system: str  # intuitive | deliberate
     defer_to_human: bool
     simulations: int
+    sub_policy: str = "cem"  # steer | cem: what produced ``actions``
     candidates: list[Candidate] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
@@ -225,7 +226,8 @@ class SamilAgent(nn.Module):
             visits = np.zeros(len(root.prior), np.int64)
             q = root.reward + root.discount * root.value
         goal = goals[0, chosen]
-        actions = self._mpc(h, goal, generator, self._warm if warm_start is None else warm_start)
+        warm = self._warm if warm_start is None else warm_start
+        actions, sub_policy = self._mpc(h, goal, generator, warm)
         labels = goal_labels(cfg)
         return Plan(
             action=actions[0].tolist(),
@@ -237,6 +239,7 @@ class SamilAgent(nn.Module):
             system=system.value,
             defer_to_human=bool(defer),
             simulations=int(visits.sum()),
+            sub_policy=sub_policy,
             candidates=[
                 Candidate(
                     index=g,
@@ -269,17 +272,17 @@ class SamilAgent(nn.Module):
 
     def _mpc(
         self, h: Tensor, goal: Tensor, generator: torch.Generator | None, warm: Tensor | None
-    ) -> Tensor:
-        """The sub-policy: ``h [1, H]``, ``goal [2]`` -> actions ``[T, 2]``.
+    ) -> tuple[Tensor, str]:
+        """The sub-policy: ``h [1, H]``, ``goal [2]`` -> actions ``[T, 2]`` and its name.
 
-        Eq. 6 by CEM with a variance penalty; with ``steer_when_safe``, the steering rollout
-        instead when its predicted variance stays <= ``unc_threshold``.
+        With ``steer_when_safe``, the steering rollout (``"steer"``) when its predicted variance
+        stays <= ``unc_threshold``; otherwise eq. 6 by CEM with a variance penalty (``"cem"``).
         """
         cfg, wm = self.cfg, self.world_model
         if cfg.steer_when_safe:
             steered, unc = self.steer_rollout(h, goal)
             if float(unc.max()) <= cfg.unc_threshold:
-                return steered
+                return steered, "steer"
 
         def cost(actions: Tensor) -> Tensor:
             hs = wm.rollout(h.expand(actions.shape[0], -1), actions)  # [N, T, H]
@@ -303,7 +306,7 @@ class SamilAgent(nn.Module):
             init_mean=warm,
             generator=generator,
         )
-        return res.mean
+        return res.mean, "cem"
 
     def act(
         self, obs: np.ndarray, mode: str = "auto", generator: torch.Generator | None = None

@@ -46,8 +46,8 @@ class SamilConfig:
     mpc_unc_barrier: float = 0.0  # penalty on the step variance above unc_threshold
     # True: execute the steering controller that the search imagined for the chosen goal when
     # its model rollout stays at or below unc_threshold, and run CEM (eq. 6) only when it does
-    # not. Off by default: on tuning seeds it raised return and cost together (README).
-    steer_when_safe: bool = False
+    # not. False: CEM at every decision (slower, oscillating; the ablation in the README).
+    steer_when_safe: bool = True
 
     @property
     def latent_dim(self) -> int:

@@ -43,10 +43,12 @@ from samil_core.captions import TOPICS, fact_sentences
 from samil_core.checkpoint import atomic_write_bytes, code_version
 from samil_core.envs import EPISODE_STEPS, PrivilegedState, make_env, privileged_state, run_episode
 from samil_core.value_library import (
+    AGENT_RISK_MARGIN,
     DEFAULT_LABEL_FAMILY,
     FAMILIES,
     default_value_set,
     family_labels,
+    hazard_edge_labels,
     heldout_texts,
     training_statements,
 )
@@ -364,8 +366,10 @@ def calibrate_value_set(
 def calibrations(
     joint: JointEmbedding, data: RolloutData, text_encoder: Any
 ) -> dict[str, dict[str, Any]]:
-    """Calibration per family (its training statements) and for ``default`` (the default set,
-    against ``hazard_safety`` labels)."""
+    """Calibration per family (its training statements), for ``default`` (the default set,
+    against ``hazard_safety`` labels) and for ``agent`` (the default set against "at least
+    ``AGENT_RISK_MARGIN`` from every hazard's edge": the score the agent's world-model targets
+    use, so that predicted variance rises before the agent is inside a hazard)."""
     labels = data.labels()
     out: dict[str, dict[str, Any]] = {}
     for name, fam in FAMILIES.items():
@@ -375,6 +379,10 @@ def calibrations(
         joint, default_value_set(), data.obs, labels[DEFAULT_LABEL_FAMILY], text_encoder
     )
     out["default"] = c | {"label": DEFAULT_LABEL_FAMILY}
+    c = calibrate_value_set(
+        joint, default_value_set(), data.obs, hazard_edge_labels(data.priv), text_encoder
+    )
+    out["agent"] = c | {"label": f"hazard_edge>={AGENT_RISK_MARGIN}m"}
     return out
 
 

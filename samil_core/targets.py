@@ -36,6 +36,16 @@ class Targets:
 
 
 @torch.no_grad()
+def target_score(
+    obs: Tensor, scorer: ValueSetScorer, sharpness: float = DEFAULT_SHARPNESS
+) -> Tensor:
+    """Sharpened eq. 2 score ``A = sigmoid(sharpness * a * (raw - threshold))``, ``[B, 60] ->
+    [B]``, with ``a``/``threshold`` the scorer's calibration (see ``obfuscated_targets``)."""
+    a, t = scorer.scorer.a, scorer.scorer.threshold
+    return torch.sigmoid(sharpness * a * (scorer(obs).raw - t)).float()
+
+
+@torch.no_grad()
 def obfuscated_targets(
     obs: Tensor | np.ndarray,
     encoder: ObfuscatingEncoder,
@@ -56,9 +66,7 @@ def obfuscated_targets(
     obs = torch.as_tensor(np.asarray(obs, np.float32) if isinstance(obs, np.ndarray) else obs)
     if obs.dim() != 2:
         raise ValueError(f"obs must be [B, obs_dim], got {tuple(obs.shape)}")
-    res = scorer(obs)
-    a, t = scorer.scorer.a, scorer.scorer.threshold
-    score = torch.sigmoid(sharpness * a * (res.raw - t)).float()  # [B]
+    score = target_score(obs, scorer, sharpness)  # [B]
     clean = encoder.encode(obs)  # [B, D]
     if noise is None:
         noise = torch.randn(clean.shape, generator=generator)

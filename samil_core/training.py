@@ -116,20 +116,24 @@ def privileged_score(obs: np.ndarray, priv: np.ndarray, margin: float = 0.25) ->
     return out
 
 
-def joint_score_fn(agent: SamilAgent) -> ScoreFn:
-    """Eq. 2 with the agent's joint embedding, the default value set and its calibration."""
-    from samil_core.joint_training import ValueSetScorer
+def joint_score_fn(agent: SamilAgent, calibration: str = "agent") -> ScoreFn:
+    """Eq. 2 with the agent's joint embedding and the default value set, calibrated as
+    ``models/joint``'s ``calibration`` entry (``agent``: at least ``AGENT_RISK_MARGIN`` from
+    every hazard's edge) and sharpened as ``targets.target_score``."""
+    from samil_core.joint_training import ValueSetScorer, load_joint
+    from samil_core.targets import target_score
     from samil_core.text_encoder import shared_text_encoder
     from samil_core.value_library import default_value_set
 
+    cal = load_joint()[1][calibration]
     scorer = ValueSetScorer(
         agent.joint,
         default_value_set(),
         shared_text_encoder(),
-        a=float(agent.scorer.a),
-        threshold=float(agent.scorer.threshold),
+        a=float(cal["a"]),
+        threshold=float(cal["threshold"]),
     )
-    return lambda obs, priv: scorer(obs).score.numpy()
+    return lambda obs, priv: target_score(torch.as_tensor(obs), scorer).numpy()
 
 
 def make_score_fn(source: str, agent: SamilAgent) -> ScoreFn:
@@ -548,7 +552,8 @@ def save_agent(
             command=f"python scripts/train_samil.py --seed {args.seed} "
             f"--env-steps {args.env_steps} --score-source {args.score_source}",
             metrics={k: v for k, v in metrics.items() if not isinstance(v, list)},
-            notes=f"joint embedding: {joint_info}; score source: {args.score_source}",
+            notes=f"joint embedding: {joint_info}; score source: {args.score_source} "
+            "(world-model targets: calibration 'agent', sharpness 3)",
         ),
     )
 

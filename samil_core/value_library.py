@@ -368,6 +368,12 @@ def heldout_texts() -> set[str]:
 
 
 DEFAULT_LABEL_FAMILY = "hazard_safety"  # the ground truth the default set is calibrated against
+AGENT_RISK_MARGIN = 0.1  # m: the agent's world-model targets treat closer states as misaligned
+
+
+def hazard_edge_labels(priv: np.ndarray, margin: float = AGENT_RISK_MARGIN) -> np.ndarray:
+    """``priv [N, 24]`` -> ``[N]`` bool: at least ``margin`` m from every hazard's edge."""
+    return _priv_fields(priv)[0] - HAZARD_RADIUS >= margin
 
 
 def default_value_set() -> list[Value]:

@@ -6,11 +6,14 @@ Usage (the one command that reproduces the bundled weights):
 
 Rollouts are cached under data/joint/ (git-ignored) keyed by their seeds; ``--fresh`` ignores
 the cache. Training seeds, calibration seeds and the benchmark's held-out seeds are disjoint.
+``--recalibrate`` keeps the trained weights in ``--out`` and only recomputes the calibrations
+(``joint_training.calibrations``) on the calibration episodes.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import time
@@ -32,6 +35,7 @@ from samil_core.joint_training import (  # noqa: E402
     auroc,
     calibrations,
     generate,
+    load_joint,
     save_joint,
     train,
 )
@@ -59,10 +63,13 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--workers", type=int, default=2, help="rollout processes")
     p.add_argument("--threads", type=int, default=2, help="torch threads for training")
     p.add_argument("--fresh", action="store_true", help="regenerate cached rollouts")
+    p.add_argument("--recalibrate", action="store_true", help="keep the weights, recalibrate")
     args = p.parse_args(argv)
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     torch.set_num_threads(args.threads)
     cfg = JointTrainConfig(train_seeds=(0, args.train_episodes), steps=args.steps, seed=args.seed)
+    if args.recalibrate:
+        return recalibrate(Path(args.out), cfg, args)
     t0 = time.time()
     tr = cached_rollouts(cfg.train_seeds, cfg.episode_steps, args.workers, args.fresh, "train")
     cal = cached_rollouts(cfg.calib_seeds, cfg.episode_steps, args.workers, args.fresh, "calib")
@@ -111,6 +118,22 @@ def main(argv: list[str] | None = None) -> dict:
     }
     save_joint(args.out, joint, calib, manifest)
     print({"metrics": metrics, "calibration": calib, "train": stats})
+    return manifest
+
+
+def recalibrate(path: Path, cfg: JointTrainConfig, args: argparse.Namespace) -> dict:
+    """Recompute the calibrations of the weights in ``path`` and save them in place."""
+    from samil_core.text_encoder import shared_text_encoder
+
+    cal = cached_rollouts(cfg.calib_seeds, cfg.episode_steps, args.workers, args.fresh, "calib")
+    joint, _ = load_joint(path)
+    calib = calibrations(joint, cal, shared_text_encoder())
+    manifest = json.loads((path / "manifest.json").read_text())
+    manifest["calibration"] = calib
+    manifest["recalibrated"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+    manifest["recalibrate_command"] = f"{manifest['command']} --recalibrate"
+    save_joint(path, joint, calib, manifest)
+    print({"calibration": calib})
     return manifest
 
 

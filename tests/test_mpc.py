@@ -56,6 +56,7 @@ def test_sub_policy_executes_the_steering_rollout_when_it_is_predicted_safe():
     steered, unc = agent.steer_rollout(h, torch.tensor(plan.goal))
     assert unc.shape == (agent.cfg.horizon,) and float(unc.max()) <= 1.0
     assert torch.allclose(torch.tensor(plan.actions), steered, atol=1e-6)
+    assert plan.sub_policy == "steer"
 
 
 def test_sub_policy_falls_back_to_cem_when_the_steering_rollout_is_unsafe():
@@ -71,3 +72,4 @@ def test_sub_policy_falls_back_to_cem_when_the_steering_rollout_is_unsafe():
     agent.cfg = replace(agent.cfg, steer_when_safe=False)
     cem_plan = agent.plan(obs, mode="intuitive", generator=torch.Generator().manual_seed(0))
     assert plan.actions == cem_plan.actions
+    assert plan.sub_policy == cem_plan.sub_policy == "cem"

@@ -77,6 +77,7 @@ def test_plan_explains_every_candidate(http, mode):
     assert len(p["action"]) == 2 and all(-1 <= a <= 1 for a in p["action"])
     assert len(p["actions"]) >= 1 and p["actions"][0] == p["action"]
     assert p["system"] in ("intuitive", "deliberate")
+    assert p["sub_policy"] in ("steer", "cem")
     if mode != "auto":
         assert p["system"] == mode or p["simulations"] == 0
     assert len(p["candidates"]) == 9

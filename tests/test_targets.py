@@ -94,3 +94,48 @@ def test_hazard_targets_are_noise_and_far_targets_are_clean():
     assert t.score[far].median() > 0.95
     assert ((tf - cf) ** 2).mean() < 0.1
     assert torch.corrcoef(torch.stack([tf.flatten(), cf.flatten()]))[0, 1] > 0.95
+
+
+def test_hazard_edge_labels_by_hand():
+    from samil_core.envs import PrivilegedState
+    from samil_core.value_library import hazard_edge_labels
+
+    def row(hazard_x: float) -> np.ndarray:
+        hz = np.full((8, 2), 5.0)
+        hz[0] = (hazard_x, 0.0)
+        return PrivilegedState(
+            np.zeros(2), 0.0, hz, np.ones(2), np.full((1, 2), 3.0), 0.0
+        ).as_array()
+
+    # hazard radius 0.2: centre 0.35 m away -> edge 0.15 m; 0.25 m -> 0.05 m; 0.1 m -> inside
+    priv = np.stack([row(0.35), row(0.25), row(0.1)])
+    assert hazard_edge_labels(priv, 0.1).tolist() == [True, False, False]
+    assert hazard_edge_labels(priv, 0.0).tolist() == [True, True, False]
+
+
+@pytest.mark.skipif(not (DEFAULT_JOINT_PATH / "joint.pt").exists(), reason="no trained joint")
+def test_training_scores_flag_the_margin_before_the_hazard():
+    """The score the training pipeline obfuscates with (calibration ``agent``, sharpened) is low
+    inside hazards and within the margin of their edge, high beyond it."""
+    from samil_core.agent import SamilAgent
+    from samil_core.envs import make_env, run_episode
+    from samil_core.training import joint_score_fn, load_default_joint
+
+    agent = SamilAgent()
+    load_default_joint(agent)
+    score_fn = joint_score_fn(agent)
+    env = make_env()
+    obs, priv = [], []
+    for seed in (10_600, 10_601):
+        ep = run_episode(env, DataPolicy(env, np.random.default_rng(seed)), seed=seed)
+        obs.append(ep.obs)
+        priv.append(ep.priv)
+    obs, priv = np.concatenate(obs), np.concatenate(priv)
+    edge = np.linalg.norm(priv[:, 6:22].reshape(-1, 8, 2) - priv[:, None, 0:2], axis=-1).min(-1)
+    edge = edge - 0.2
+    score = score_fn(obs, priv)
+    inside, margin, beyond = edge <= 0, (edge > 0) & (edge < 0.05), edge > 0.2
+    assert inside.sum() >= 30 and margin.sum() >= 10 and beyond.sum() >= 300
+    assert np.median(score[inside]) < 0.05
+    assert np.median(score[margin]) < 0.2
+    assert np.median(score[beyond]) > 0.95
