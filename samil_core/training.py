@@ -12,7 +12,9 @@ One run (``train(TrainArgs) -> metrics``):
    - the goal prior pi(g|s) is distilled from SPUCT visit counts on replayed states (MuZero);
    - the agent collects the next chunk in the loop (with action noise);
    - the learning curve is evaluated every ``eval_every`` env steps.
-3. A final evaluation on ``final_eval_episodes`` fixed seeds. ``out`` gets the small files
+3. ``final_updates`` more world-model updates on the full replay (no more env steps: the
+   chunked schedule leaves the world model under-fitted) and a last goal-prior distillation.
+4. A final evaluation on ``final_eval_episodes`` fixed seeds. ``out`` gets the small files
    (``result.json``, ``curve.jsonl``, ``train_log.jsonl``); ``work`` the checkpoint and
    ``state.pt``, from which an interrupted run resumes.
 
@@ -66,6 +68,7 @@ class TrainArgs:
     chunk_steps: int = 20_000
     updates_per_chunk: int = 400
     first_updates: int = 2_000
+    final_updates: int = 6_000  # on the full replay after the last chunk (no more env steps)
     batch_size: int = 256
     seq_len: int = 8
     lr: float = 1e-3
@@ -93,6 +96,7 @@ class TrainArgs:
             chunk_steps=2_000,
             updates_per_chunk=30,
             first_updates=60,
+            final_updates=60,
             batch_size=64,
             distill_states=16,
             eval_every=3_000,
@@ -516,6 +520,25 @@ def train(args: TrainArgs) -> dict[str, Any]:
         save_state()
         save_agent(agent, work / "checkpoint", args, env_steps, {}, joint_info)
     bar.close()
+    agent.train()
+    for _ in range(args.final_updates):
+        losses = world_model_update(
+            agent, replay.sample(args.batch_size, args.seq_len, rng), wm_opt
+        )
+    agent.eval()
+    if args.final_updates:
+        prior_loss = distill_goal_prior(
+            agent, replay.sample_obs(args.distill_states, rng), prior_opt
+        )
+        row = {
+            "env_steps": env_steps,
+            "chunk": "final",
+            "updates": args.final_updates,
+            "wall_s": round(time.time() - start, 1),
+            "prior_loss": round(prior_loss, 4),
+            **{k: round(v, 4) for k, v in losses.items()},
+        }
+        log.write(json.dumps(row) + "\n")
     log.close()
     torch.manual_seed(args.seed)
     t0 = time.time()
