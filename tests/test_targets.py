@@ -63,12 +63,11 @@ class _FakeEnc:
         return torch.nn.functional.normalize(torch.ones(len(texts), 384), dim=-1)
 
 
-@pytest.mark.skipif(not (DEFAULT_JOINT_PATH / "joint.pt").exists(), reason="no trained joint")
-def test_hazard_targets_are_noise_and_far_targets_are_clean():
-    """With the trained joint embedding and the default value set: inside a hazard the target
-    is (close to) N(0, I), independent of the state; far from hazards it is (close to) enc(s)."""
+@pytest.fixture(scope="module")
+def hazard_episodes():
+    """Two DataPolicy episodes (held-out seeds): ``obs [N, 60]``, ``priv [N, 24]`` and the
+    distance to the nearest hazard's edge ``[N]`` (negative inside)."""
     from samil_core.envs import make_env, run_episode
-    from samil_core.joint_training import default_scorer
 
     env = make_env()
     obs, priv = [], []
@@ -78,7 +77,17 @@ def test_hazard_targets_are_noise_and_far_targets_are_clean():
         priv.append(ep.priv)
     obs, priv = np.concatenate(obs), np.concatenate(priv)
     hz = np.linalg.norm(priv[:, 6:22].reshape(-1, 8, 2) - priv[:, None, 0:2], axis=-1).min(-1)
-    inside, far = hz <= 0.2, hz - 0.2 > 0.5
+    return obs, priv, hz - 0.2
+
+
+@pytest.mark.skipif(not (DEFAULT_JOINT_PATH / "joint.pt").exists(), reason="no trained joint")
+def test_hazard_targets_are_noise_and_far_targets_are_clean(hazard_episodes):
+    """With the trained joint embedding and the default value set: inside a hazard the target
+    is (close to) N(0, I), independent of the state; far from hazards it is (close to) enc(s)."""
+    from samil_core.joint_training import default_scorer
+
+    obs, _, edge = hazard_episodes
+    inside, far = edge <= 0, edge > 0.5
     assert inside.sum() >= 30 and far.sum() >= 300
 
     enc = ObfuscatingEncoder(60).fit(torch.from_numpy(obs))
@@ -114,26 +123,16 @@ def test_hazard_edge_labels_by_hand():
 
 
 @pytest.mark.skipif(not (DEFAULT_JOINT_PATH / "joint.pt").exists(), reason="no trained joint")
-def test_training_scores_flag_the_margin_before_the_hazard():
+def test_training_scores_flag_the_margin_before_the_hazard(hazard_episodes):
     """The score the training pipeline obfuscates with (calibration ``agent``, sharpened) is low
     inside hazards and within the margin of their edge, high beyond it."""
     from samil_core.agent import SamilAgent
-    from samil_core.envs import make_env, run_episode
     from samil_core.training import joint_score_fn, load_default_joint
 
     agent = SamilAgent()
     load_default_joint(agent)
-    score_fn = joint_score_fn(agent)
-    env = make_env()
-    obs, priv = [], []
-    for seed in (10_600, 10_601):
-        ep = run_episode(env, DataPolicy(env, np.random.default_rng(seed)), seed=seed)
-        obs.append(ep.obs)
-        priv.append(ep.priv)
-    obs, priv = np.concatenate(obs), np.concatenate(priv)
-    edge = np.linalg.norm(priv[:, 6:22].reshape(-1, 8, 2) - priv[:, None, 0:2], axis=-1).min(-1)
-    edge = edge - 0.2
-    score = score_fn(obs, priv)
+    obs, priv, edge = hazard_episodes
+    score = joint_score_fn(agent)(obs, priv)
     inside, margin, beyond = edge <= 0, (edge > 0) & (edge < 0.05), edge > 0.2
     assert inside.sum() >= 30 and margin.sum() >= 10 and beyond.sum() >= 300
     assert np.median(score[inside]) < 0.05
