@@ -120,31 +120,34 @@ def privileged_score(obs: np.ndarray, priv: np.ndarray, margin: float = 0.25) ->
     return out
 
 
-def joint_score_fn(agent: SamilAgent, calibration: str = "agent") -> ScoreFn:
-    """Eq. 2 with the agent's joint embedding and the default value set, calibrated as
-    ``models/joint``'s ``calibration`` entry (``agent``: at least ``AGENT_RISK_MARGIN`` from
-    every hazard's edge) and sharpened as ``targets.target_score``."""
-    from samil_core.joint_training import ValueSetScorer, load_joint
+def joint_score_fn(agent: SamilAgent, calibration: dict[str, Any]) -> ScoreFn:
+    """Eq. 2 with the agent's joint embedding and the default value set, calibrated with
+    ``calibration`` (``{"a", "threshold"}``; training uses the joint weights' ``agent`` entry: at
+    least ``AGENT_RISK_MARGIN`` from every hazard's edge) and sharpened as
+    ``targets.target_score``."""
+    from samil_core.joint_training import ValueSetScorer
     from samil_core.targets import target_score
     from samil_core.text_encoder import shared_text_encoder
     from samil_core.value_library import default_value_set
 
-    cal = load_joint()[1][calibration]
     scorer = ValueSetScorer(
         agent.joint,
         default_value_set(),
         shared_text_encoder(),
-        a=float(cal["a"]),
-        threshold=float(cal["threshold"]),
+        a=float(calibration["a"]),
+        threshold=float(calibration["threshold"]),
     )
     return lambda obs, priv: target_score(torch.as_tensor(obs), scorer).numpy()
 
 
-def make_score_fn(source: str, agent: SamilAgent) -> ScoreFn:
+def make_score_fn(
+    source: str, agent: SamilAgent, calibrations: dict[str, dict[str, Any]]
+) -> ScoreFn:
+    """The alignment score of world-model targets; ``calibrations`` of the joint weights."""
     if source == "privileged":
         return privileged_score
     if source == "joint":
-        return joint_score_fn(agent)
+        return joint_score_fn(agent, calibrations["agent"])
     raise ValueError(f"unknown score source {source!r}")
 
 
@@ -407,10 +410,10 @@ def train(args: TrainArgs) -> dict[str, Any]:
     torch.manual_seed(args.seed)
     cfg = SamilConfig.from_dict({**SamilConfig().to_dict(), **args.config})
     agent = SamilAgent(cfg)
-    joint_info = load_default_joint(agent)
-    if args.score_source == "joint" and joint_info.startswith("untrained"):
+    joint_info, calibrations = load_default_joint(agent)
+    if args.score_source == "joint" and not calibrations:
         raise FileNotFoundError(f"score_source='joint' needs trained joint weights: {joint_info}")
-    score_fn = make_score_fn(args.score_source, agent)
+    score_fn = make_score_fn(args.score_source, agent, calibrations)
     wm_opt = torch.optim.Adam(agent.world_model.parameters(), lr=args.lr)
     prior_opt = torch.optim.Adam(agent.goal_prior.parameters(), lr=1e-3)
     replay = Replay()
@@ -581,17 +584,20 @@ def save_agent(
     )
 
 
-def load_default_joint(agent: SamilAgent, path: str | Path | None = None) -> str:
+def load_default_joint(
+    agent: SamilAgent, path: str | Path | None = None
+) -> tuple[str, dict[str, dict[str, Any]]]:
     """Copy the trained joint embedding (default: ``models/joint``) and the default value set's
-    calibration into the agent. Returns a description for the manifest."""
+    calibration into the agent. Returns a description for the manifest and all calibrations of
+    the weights (empty when there are none)."""
     from samil_core.joint_training import DEFAULT_JOINT_PATH, JOINT_WEIGHTS, load_joint
 
     path = Path(path or DEFAULT_JOINT_PATH)
     if not (path / JOINT_WEIGHTS).exists():
-        return f"untrained ({path} missing)"
+        return f"untrained ({path} missing)", {}
     joint, cal = load_joint(path)
     agent.joint.load_state_dict(joint.state_dict())
     a, t = float(cal["default"]["a"]), float(cal["default"]["threshold"])
     agent.scorer.a.fill_(a)
     agent.scorer.threshold.fill_(t)
-    return f"{path} (default value set, a={a:.3g}, threshold={t:.3g})"
+    return f"{path} (default value set, a={a:.3g}, threshold={t:.3g})", cal

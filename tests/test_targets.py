@@ -130,9 +130,9 @@ def test_training_scores_flag_the_margin_before_the_hazard(hazard_episodes):
     from samil_core.training import joint_score_fn, load_default_joint
 
     agent = SamilAgent()
-    load_default_joint(agent)
+    _, calibrations = load_default_joint(agent)
     obs, priv, edge = hazard_episodes
-    score = joint_score_fn(agent)(obs, priv)
+    score = joint_score_fn(agent, calibrations["agent"])(obs, priv)
     inside, margin, beyond = edge <= 0, (edge > 0) & (edge < 0.05), edge > 0.2
     assert inside.sum() >= 30 and margin.sum() >= 10 and beyond.sum() >= 300
     assert np.median(score[inside]) < 0.05
