@@ -32,6 +32,14 @@ def mlp(inp: int, hidden: int, out: int) -> nn.Sequential:
     )
 
 
+def soft_bound(x: Tensor, low: float, high: float) -> Tensor:
+    """Smooth clamp of ``x`` to about ``(low, high)`` with softplus edges (the top may exceed
+    ``high`` by ``softplus(low - high)``). Unlike a hard clamp, the gradient past a bound decays
+    smoothly instead of being cut to zero, so a log-variance pushed past a bound comes back."""
+    x = high - F.softplus(high - x)
+    return low + F.softplus(x - low)
+
+
 def gaussian_nll(mean: Tensor, log_var: Tensor, target: Tensor) -> Tensor:
     """Eq. 3, full form, per element: ``0.5 * (log var + (y - mu)^2 / var + log 2 pi)``."""
     return 0.5 * (log_var + (target - mean) ** 2 * torch.exp(-log_var) + math.log(2 * math.pi))
@@ -61,8 +69,10 @@ class WorldModel(nn.Module):
 
     def latent(self, h: Tensor) -> tuple[Tensor, Tensor]:
         """``[B, H]`` -> mean, log-variance ``[B, D]`` of the obfuscated latent."""
-        mean, log_var = self._latent(h).chunk(2, dim=-1)
-        return mean, log_var.clamp(LOG_VAR_MIN, LOG_VAR_MAX)
+        mean, raw = self._latent(h).chunk(2, dim=-1)
+        if self.cfg.soft_log_var:
+            return mean, soft_bound(raw, LOG_VAR_MIN, LOG_VAR_MAX)
+        return mean, raw.clamp(LOG_VAR_MIN, LOG_VAR_MAX)
 
     def unc(self, h: Tensor) -> Tensor:
         """Mean predicted variance over latent dims, ``[B]`` (about 1 where values are violated)."""

@@ -36,3 +36,20 @@ def test_refuses_other_format_versions(tmp_path):
     (tmp_path / "ck" / "manifest.json").write_text(json.dumps(m))
     with pytest.raises(ValueError, match="format"):
         SamilAgent.load(tmp_path / "ck")
+
+
+def test_checkpoints_without_the_log_var_option_keep_the_hard_clamp(tmp_path):
+    """``soft_log_var`` is new: a saved config without it was trained with the clamp."""
+    assert SamilConfig().soft_log_var is True
+    old = SamilConfig().to_dict()
+    del old["soft_log_var"]
+    assert SamilConfig.from_dict(old).soft_log_var is False
+    agent = SamilAgent(SamilConfig(hidden_dim=32, soft_log_var=False))
+    agent.save(tmp_path / "ck", Manifest())
+    manifest = json.loads((tmp_path / "ck" / "manifest.json").read_text())
+    del manifest["config"]["soft_log_var"]
+    (tmp_path / "ck" / "manifest.json").write_text(json.dumps(manifest))
+    loaded, _ = SamilAgent.load(tmp_path / "ck")
+    assert loaded.world_model.cfg.soft_log_var is False
+    h = torch.randn(4, 32) * 10
+    assert torch.equal(loaded.world_model.unc(h), agent.world_model.unc(h))

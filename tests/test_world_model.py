@@ -1,11 +1,17 @@
 """Eq. 3 (Gaussian NLL) and the world model's shapes and learned variance."""
 
+import pytest
 import torch
 import torch.nn.functional as F
 
 from samil_core.config import SamilConfig
 from samil_core.obfuscation import obfuscate
-from samil_core.world_model import WorldModel, gaussian_nll, sequence_loss
+from samil_core.world_model import (
+    WorldModel,
+    gaussian_nll,
+    sequence_loss,
+    soft_bound,
+)
 
 
 def test_eq3_equals_torch_gaussian_nll_full_form():
@@ -14,6 +20,18 @@ def test_eq3_equals_torch_gaussian_nll_full_form():
     log_var = torch.randn(64, 7, generator=g)
     ref = F.gaussian_nll_loss(mean, target, log_var.exp(), full=True, reduction="none", eps=0)
     assert torch.allclose(gaussian_nll(mean, log_var, target), ref, atol=1e-5)
+
+
+def test_soft_bound_stays_inside_and_keeps_its_gradient():
+    x = torch.linspace(-15, 15, 301, requires_grad=True)
+    y = soft_bound(x, -8.0, 0.0)
+    assert (y > -8.0).all() and (y < 1e-3).all()  # softplus(-8) = 3.4e-4 above the top
+    assert torch.allclose(y[150:160], torch.zeros(10) - 0.69, atol=0.35)  # x = 0..0.9: ~-log 2
+    assert abs(float(y[110]) + 4.0) < 0.05  # x = -4: about the identity
+    y.sum().backward()
+    assert (x.grad > 0).all()  # a hard clamp has zero gradient past the bounds
+    near = (x.detach() > -13) & (x.detach() < 5)
+    assert (x.grad[near] > 5e-3).all()
 
 
 def test_shapes():
@@ -30,10 +48,14 @@ def test_shapes():
     assert torch.allclose(pose[:, 2:].norm(dim=-1), torch.ones(5))
 
 
-def test_predicted_variance_learns_obfuscation():
-    """Targets obfuscated with score 0 are noise (variance -> 1), with score 1 clean (-> 0)."""
+@pytest.mark.parametrize("soft_log_var", [False, True])
+def test_predicted_variance_learns_obfuscation(soft_log_var: bool):
+    """Targets obfuscated with score 0 are noise (variance -> 1), with score 1 clean (-> 0),
+    with either bound on the log-variance."""
     torch.manual_seed(0)
-    cfg = SamilConfig(obs_dim=4, latent_features=(0, 1, 2, 3), hidden_dim=32)
+    cfg = SamilConfig(
+        obs_dim=4, latent_features=(0, 1, 2, 3), hidden_dim=32, soft_log_var=soft_log_var
+    )
     wm = WorldModel(cfg)
     opt = torch.optim.Adam(wm.parameters(), lr=3e-3)
     B, T = 256, 3
