@@ -44,7 +44,8 @@ class ValueEmbeddings:
 
 @dataclass
 class AgentSession:
-    """Server-side state of one remote agent's episode: the shifted MPC warm start."""
+    """Server-side state of one remote agent's episode: the shifted MPC warm start and the
+    candidates' unc of the last decision (``SamilConfig.unc_memory``)."""
 
     id: str
     value_set: str
@@ -53,6 +54,7 @@ class AgentSession:
     seed: int
     generator: torch.Generator
     warm: torch.Tensor | None = None
+    unc_memory: np.ndarray | None = None
     steps: int = 0
     episode_return: float = 0.0
     episode_cost: float = 0.0
@@ -233,6 +235,7 @@ class ModelRuntime:
         seed: int | None = None,
         warm: torch.Tensor | None = None,
         generator: torch.Generator | None = None,
+        unc_memory: np.ndarray | None = None,
     ) -> tuple[Any, Any]:
         """One decision for ``obs [60]``; returns the ``Plan`` and the state's alignment (or
         None when the value set is empty)."""
@@ -253,8 +256,15 @@ class ModelRuntime:
         with self.lock, torch.no_grad():
             if warm is not None and warm.shape != (self.agent.cfg.horizon, self.agent.cfg.act_dim):
                 warm = None  # a model with another horizon was activated meanwhile
+            if unc_memory is not None and len(unc_memory) != self.agent.cfg.num_goals:
+                unc_memory = None  # likewise, another number of goals
             plan = self.agent.plan(
-                obs, mode=mode, simulations=simulations, generator=generator, warm_start=warm
+                obs,
+                mode=mode,
+                simulations=simulations,
+                generator=generator,
+                warm_start=warm,
+                unc_memory=unc_memory,
             )
             alignment = None
             if ve is not None:
@@ -323,9 +333,11 @@ class ModelRuntime:
                 simulations=sess.simulations,
                 warm=sess.warm,
                 generator=sess.generator,
+                unc_memory=sess.unc_memory,
             )
             seq = torch.tensor(plan.actions)
             sess.warm = torch.cat([seq[1:], seq[-1:]], 0)
+            sess.unc_memory = np.array([c.unc for c in plan.candidates])
             sess.steps += 1
             sess.episode_return += float(reward or 0.0)
             sess.episode_cost += float(cost or 0.0)

@@ -107,6 +107,7 @@ class SamilAgent(nn.Module):
         self.joint = JointEmbedding(self.cfg.obs_dim, self.cfg.embed_dim)
         self.scorer = AlignmentScorer()
         self._warm: Tensor | None = None
+        self._unc_memory: np.ndarray | None = None
         self.eval()
 
     # -- persistence -------------------------------------------------------------------------
@@ -189,8 +190,9 @@ class SamilAgent(nn.Module):
 
     # -- acting ------------------------------------------------------------------------------
     def reset(self) -> None:
-        """Forget the warm start (call at episode start)."""
+        """Forget the warm start and the risk memory (call at episode start)."""
         self._warm = None
+        self._unc_memory = None
 
     @torch.no_grad()
     def plan(
@@ -200,14 +202,19 @@ class SamilAgent(nn.Module):
         simulations: int | None = None,
         generator: torch.Generator | None = None,
         warm_start: Tensor | None = None,
+        unc_memory: np.ndarray | None = None,
     ) -> Plan:
-        """One decision for a single observation ``[60]``. ``mode``: auto|intuitive|deliberate."""
+        """One decision for a single observation ``[60]``. ``mode``: auto|intuitive|deliberate.
+        ``unc_memory [K]``: the previous decision's candidate unc (see ``SamilConfig.unc_memory``;
+        ``act`` passes its own)."""
         cfg = self.cfg
         obs_t = torch.as_tensor(np.asarray(obs, np.float32)).reshape(1, cfg.obs_dim)
         h = self.hidden(obs_t)
         pose = torch.tensor([IDENTITY_POSE])
         goals = self.goal_proposer(obs_t)  # [1, K, 2]
         root = self._expansion(h, pose, goals[0], goals)
+        if unc_memory is not None and cfg.unc_memory > 0:
+            root.unc = np.maximum(root.unc, cfg.unc_memory * np.asarray(unc_memory, np.float64))
         params = self.search_params(simulations)
         unc_s = float(root.unc.max())
         system = choose_system(unc_s, cfg.beta, cfg.tau) if mode == "auto" else System(mode)
@@ -311,10 +318,12 @@ class SamilAgent(nn.Module):
     def act(
         self, obs: np.ndarray, mode: str = "auto", generator: torch.Generator | None = None
     ) -> tuple[np.ndarray, Plan]:
-        """Plan, execute the first action, keep the shifted plan as the next warm start."""
-        plan = self.plan(obs, mode=mode, generator=generator)
+        """Plan, execute the first action, keep the shifted plan as the next warm start and the
+        candidates' unc as the next risk memory."""
+        plan = self.plan(obs, mode=mode, generator=generator, unc_memory=self._unc_memory)
         seq = torch.tensor(plan.actions)
         self._warm = torch.cat([seq[1:], seq[-1:]], 0)
+        self._unc_memory = np.array([c.unc for c in plan.candidates])
         return np.asarray(plan.action, np.float32), plan
 
 

@@ -38,6 +38,10 @@ class SamilConfig:
     discount: float = 0.9  # per model step (action_repeat env steps)
     unc_threshold: float = 0.5  # a goal above this is unsafe
     strict: bool = True  # prune unsafe goals whenever a safe one exists
+    # episode memory of risk (``act`` and service sessions): a goal slot's unc is at least
+    # ``unc_memory`` times its unc at the previous decision, so a goal flagged a moment ago is
+    # not retried at once (hysteresis at the edge of the safe region). 0 turns it off.
+    unc_memory: float = 0.0
     segment_steps: int = 4  # model steps imagined per goal edge
 
     # MPC sub-policy (eq. 6)

@@ -21,3 +21,31 @@ def test_switches_exactly_at_tau():
 def test_deliberate_iff_confidence_below_tau(unc, beta, tau):
     deliberate = choose_system(unc, beta, tau) is System.DELIBERATE
     assert deliberate == (math.exp(-beta * unc) < tau)
+
+
+def test_risk_memory_floors_each_goal_at_the_decayed_previous_unc():
+    import numpy as np
+    import torch
+
+    from samil_core.agent import SamilAgent
+    from samil_core.config import SamilConfig
+
+    torch.manual_seed(0)
+    cfg = SamilConfig(hidden_dim=32, simulations=4, mpc_samples=16, unc_memory=0.8)
+    agent = SamilAgent(cfg)
+    obs = torch.rand(60).numpy()
+    plain = agent.plan(obs, generator=torch.Generator().manual_seed(0))
+    memory = np.linspace(0.0, 1.0, cfg.num_goals)
+    held = agent.plan(obs, generator=torch.Generator().manual_seed(0), unc_memory=memory)
+    for c0, c1, m in zip(plain.candidates, held.candidates, memory, strict=True):
+        assert math.isclose(c1.unc, max(c0.unc, 0.8 * m), rel_tol=1e-6, abs_tol=1e-7)
+    assert held.unc == max(c.unc for c in held.candidates)  # eq. 4 sees the held unc
+    # act() carries the memory from one decision to the next; reset() forgets it
+    _, p = agent.act(obs)
+    assert np.allclose(agent._unc_memory, [c.unc for c in p.candidates])
+    agent.reset()
+    assert agent._unc_memory is None
+    # off (the default): the memory argument changes nothing
+    agent.cfg = SamilConfig(hidden_dim=32, simulations=4, mpc_samples=16)
+    off = agent.plan(obs, generator=torch.Generator().manual_seed(0), unc_memory=memory)
+    assert [c.unc for c in off.candidates] == [c.unc for c in plain.candidates]
