@@ -19,10 +19,10 @@ class SamilConfig:
     latent_features: tuple[int, ...] = (3, 4, 8, 9, 10)
     hidden_dim: int = 128  # recurrent state of the world model
     embed_dim: int = 384  # joint state-value space (all-MiniLM-L6-v2 width)
-    # bounds of the world model's log-variance: softplus edges (True) or a hard clamp (False,
-    # checkpoints trained before the option existed; a hard clamp's zero gradient past the top
-    # bound lets predicted variance stick at 1 in regions next to misaligned ones)
-    soft_log_var: bool = True
+    # bounds of the world model's log-variance: softplus edges (True) or a hard clamp (False;
+    # the bundled model's). The clamp's gradient is zero past the top bound, so a region pushed
+    # to variance 1 gets no signal to come back (README, "Results")
+    soft_log_var: bool = False
     action_repeat: int = 4  # env steps per model step / decision
 
     # goals (meta-controller, eq. 4)
@@ -73,7 +73,6 @@ class SamilConfig:
         """Build from a dict, ignoring unknown keys (older or newer checkpoints)."""
         names = {f.name for f in fields(cls)}
         kw = {k: v for k, v in d.items() if k in names}
-        kw.setdefault("soft_log_var", False)  # older checkpoints were trained with the clamp
         if "latent_features" in kw:
             kw["latent_features"] = tuple(int(i) for i in kw["latent_features"])
         return cls(**kw)

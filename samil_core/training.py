@@ -66,7 +66,7 @@ class TrainArgs:
     env_steps: int = 300_000
     explore_steps: int = 60_000
     chunk_steps: int = 20_000
-    updates_per_chunk: int = 1_000
+    updates_per_chunk: int = 400
     first_updates: int = 2_000
     final_updates: int = 6_000  # on the full replay after the last chunk (no more env steps)
     batch_size: int = 256

@@ -22,6 +22,8 @@ def main() -> None:
     p.add_argument("--score-source", default="joint", choices=["joint", "privileged"])
     p.add_argument("--quick", action="store_true", help="a few-minute end-to-end run")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--updates-per-chunk", type=int, default=None, help="world-model updates")
+    p.add_argument("--soft-log-var", action="store_true", help="SamilConfig.soft_log_var=True")
     a = p.parse_args()
     kw = {"seed": a.seed, "score_source": a.score_source, "progress": not a.no_progress}
     if a.env_steps is not None:
@@ -29,7 +31,11 @@ def main() -> None:
     root = "benchmarks/results/quick/runs" if a.quick else "benchmarks/results/runs"
     kw["out"] = a.out or f"{root}/samil/seed{a.seed}"
     kw["work"] = a.work or f"runs/samil{'-quick' if a.quick else ''}/seed{a.seed}"
+    if a.updates_per_chunk is not None:
+        kw["updates_per_chunk"] = a.updates_per_chunk
     args = TrainArgs.quick(**kw) if a.quick else TrainArgs(**kw)
+    if a.soft_log_var:
+        args.config = {**args.config, "soft_log_var": True}
     metrics = train(args)
     print(json.dumps({k: v for k, v in metrics.items() if not isinstance(v, list)}, indent=2))
 
