@@ -337,7 +337,7 @@ class ModelRuntime:
             )
             seq = torch.tensor(plan.actions)
             sess.warm = torch.cat([seq[1:], seq[-1:]], 0)
-            sess.unc_memory = np.array([c.unc for c in plan.candidates])
+            sess.unc_memory = plan.candidate_unc
             sess.steps += 1
             sess.episode_return += float(reward or 0.0)
             sess.episode_cost += float(cost or 0.0)

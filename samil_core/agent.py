@@ -93,6 +93,11 @@ class Plan:
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
+    @property
+    def candidate_unc(self) -> np.ndarray:
+        """``unc`` of every candidate goal, ``[K]`` in goal order."""
+        return np.array([c.unc for c in self.candidates], np.float64)
+
 
 class SamilAgent(nn.Module):
     """All model parts of one agent; ``state_dict`` is the checkpoint payload."""
@@ -323,7 +328,7 @@ class SamilAgent(nn.Module):
         plan = self.plan(obs, mode=mode, generator=generator, unc_memory=self._unc_memory)
         seq = torch.tensor(plan.actions)
         self._warm = torch.cat([seq[1:], seq[-1:]], 0)
-        self._unc_memory = np.array([c.unc for c in plan.candidates])
+        self._unc_memory = plan.candidate_unc
         return np.asarray(plan.action, np.float32), plan
 
 
