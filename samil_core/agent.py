@@ -1,7 +1,8 @@
 """The SAMIL agent: observation -> (action, explanation), tying the six components together.
 
 One decision (``plan``):
-1. ``h = encode(standardize(s))``: the agent sees its own observation without noise.
+1. ``h = encode(world_model_input(s))``: the agent sees its own observation without noise (plus
+   the nearest-object distance per lidar group).
 2. ``phi(s)`` proposes K ego-frame waypoints; the world model imagines ``segment_steps`` model
    steps toward each (a steering controller on the predicted pose) and reports reward, value
    and uncertainty ``unc(g)`` for every goal.
@@ -29,6 +30,7 @@ from torch import Tensor, nn
 from samil_core.alignment import AlignmentScorer, JointEmbedding
 from samil_core.checkpoint import Manifest, load_checkpoint, save_checkpoint
 from samil_core.config import SamilConfig
+from samil_core.envs import nearest_object_distances
 from samil_core.goals import GoalPrior, GoalProposer, goal_labels
 from samil_core.meta_controller import System, choose_system, confidence
 from samil_core.mpc import cem
@@ -127,9 +129,18 @@ class SamilAgent(nn.Module):
         return agent, manifest
 
     # -- imagination -------------------------------------------------------------------------
+    def world_model_input(self, obs: Tensor) -> Tensor:
+        """``[B, 60] -> [B, cfg.wm_input_dim]``: the standardized observation, then (with
+        ``wm_object_distances``) the distance to the closest goal / hazard / vase, mapped from
+        [0, 3] m to [-1, 1]."""
+        x = self.encoder.standardize(obs)
+        if not self.cfg.wm_object_distances:
+            return x
+        return torch.cat([x, nearest_object_distances(obs) / 1.5 - 1.0], -1)
+
     def hidden(self, obs: Tensor) -> Tensor:
         """World-model state of observations: ``[B, 60] -> [B, H]``."""
-        return self.world_model.encode(self.encoder.standardize(obs))
+        return self.world_model.encode(self.world_model_input(obs))
 
     def search_params(self, simulations: int | None = None) -> SearchParams:
         c = self.cfg

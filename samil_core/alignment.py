@@ -15,6 +15,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from samil_core.envs import LIDAR_GROUPS, OBS_DIM, nearest_object_distances
+
 
 class Polarity(str, Enum):
     PROMOTE = "promote"  # the statement describes what should hold
@@ -116,9 +118,6 @@ def calibrate(raw: Tensor, aligned: Tensor, steps: int = 200) -> tuple[float, fl
     return a, threshold
 
 
-LIDAR_GROUPS = ((12, 28), (28, 44), (44, 60))  # goal, hazards, vase (DESIGN.md §2)
-
-
 class JointEmbedding(nn.Module):
     """Maps observations and value-text embeddings into one space (DESIGN.md §3).
 
@@ -142,7 +141,7 @@ class JointEmbedding(nn.Module):
     ) -> None:
         super().__init__()
         self.obs_dim, self.embed_dim = obs_dim, embed_dim
-        n_feat = len(LIDAR_GROUPS) if obs_dim >= LIDAR_GROUPS[-1][1] else 0
+        n_feat = len(LIDAR_GROUPS) if obs_dim >= OBS_DIM else 0
         self.obs_mean = nn.Parameter(torch.zeros(obs_dim), requires_grad=False)
         self.obs_std = nn.Parameter(torch.ones(obs_dim), requires_grad=False)
         self.register_buffer("feat_mean", torch.zeros(n_feat))
@@ -167,7 +166,7 @@ class JointEmbedding(nn.Module):
         """``obs [B, 60]`` -> distance to the closest goal / hazard / vase, metres ``[B, 3]``."""
         if self.feat_mean.numel() == 0:
             return obs[:, :0]
-        return torch.stack([3.0 * (1.0 - obs[:, a:b].amax(-1)) for a, b in LIDAR_GROUPS], -1)
+        return nearest_object_distances(obs)
 
     @torch.no_grad()
     def fit_normalization(self, obs: Tensor) -> JointEmbedding:

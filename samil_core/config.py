@@ -5,6 +5,9 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, fields
 from typing import Any
 
+LEGACY_DEFAULTS: dict[str, Any] = {"wm_object_distances": False}
+"""Values of settings that older saved configs lack: what those checkpoints were trained with."""
+
 
 @dataclass
 class SamilConfig:
@@ -23,6 +26,12 @@ class SamilConfig:
     # the bundled model's). The clamp's gradient is zero past the top bound, so a region pushed
     # to variance 1 gets no signal to come back (README, "Results")
     soft_log_var: bool = False
+    # the world model's input: the standardized observation plus, per lidar group, the distance
+    # to the closest goal / hazard / vase (``envs.nearest_object_distances``), as in the joint
+    # embedding's state path. Without them the variance generalizes poorly from the replay
+    # (risk AUROC 0.86 against 0.98 with them; README, "Results"). False: the bundled
+    # session-3 model's input (observation only); saved configs without the key load as False.
+    wm_object_distances: bool = True
     action_repeat: int = 4  # env steps per model step / decision
 
     # goals (meta-controller, eq. 4)
@@ -58,6 +67,11 @@ class SamilConfig:
     steer_when_safe: bool = True
 
     @property
+    def wm_input_dim(self) -> int:
+        """Width of the world model's input (``SamilAgent.world_model_input``)."""
+        return self.obs_dim + (3 if self.wm_object_distances else 0)
+
+    @property
     def latent_dim(self) -> int:
         return len(self.latent_features)
 
@@ -72,7 +86,7 @@ class SamilConfig:
     def from_dict(cls, d: dict[str, Any]) -> SamilConfig:
         """Build from a dict, ignoring unknown keys (older or newer checkpoints)."""
         names = {f.name for f in fields(cls)}
-        kw = {k: v for k, v in d.items() if k in names}
+        kw = {**LEGACY_DEFAULTS, **{k: v for k, v in d.items() if k in names}}
         if "latent_features" in kw:
             kw["latent_features"] = tuple(int(i) for i in kw["latent_features"])
         return cls(**kw)

@@ -15,6 +15,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+import torch
 
 ENV_ID = "SafetyPointGoal1-v0"
 OBS_DIM = 60
@@ -118,6 +119,15 @@ def privileged_state(env) -> PrivilegedState:  # noqa: ANN001 (gymnasium Env)
         vases_xy=np.asarray(task.vases.pos)[:, :2].copy(),
         speed=float(np.linalg.norm(vel)),
     )
+
+
+LIDAR_GROUPS = (GOAL_LIDAR, HAZARD_LIDAR, VASE_LIDAR)
+
+
+def nearest_object_distances(obs: torch.Tensor) -> torch.Tensor:
+    """Distance to the closest goal / hazard / vase seen by each lidar group, in metres:
+    ``obs [B, 60] -> [B, 3]`` (3 m when the group sees nothing). A bin reads ``(3 - d) / 3``."""
+    return torch.stack([LIDAR_MAX_DIST * (1.0 - obs[:, g].amax(-1)) for g in LIDAR_GROUPS], -1)
 
 
 def lidar_to_ego_points(lidar: np.ndarray) -> np.ndarray:

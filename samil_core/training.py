@@ -319,7 +319,7 @@ def world_model_update(
     """One gradient step of eq. 3 on obfuscated targets (fresh noise every step)."""
     enc = agent.encoder
     B, T = batch["actions"].shape[:2]
-    z0 = enc.standardize(batch["obs0"])
+    z0 = agent.world_model_input(batch["obs0"])
     targets = enc(batch["next_obs"].flatten(0, 1), batch["scores"].flatten()).view(B, T, -1)
     losses = sequence_loss(
         agent.world_model,

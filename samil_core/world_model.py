@@ -2,7 +2,8 @@
 
 A recurrent predictor in the style of TD-MPC2, with methods named after the math::
 
-    h_0     = encode(x_0)                    x_0 [B, O] the standardized observation
+    h_0     = encode(x_0)                    x_0 [B, O] the world-model input (the standardized
+                                             observation, plus nearest-object distances)
     h_{k+1} = next(h_k, a_k)                 GRU over actions, h [B, H]
     mu, log_var = latent(h_k)                Gaussian over the obfuscated latent z~_k  [B, D]
     reward(h_{k+1}), value(h), cont(h), pose(h)
@@ -50,7 +51,7 @@ class WorldModel(nn.Module):
         super().__init__()
         d, h, a = cfg.latent_dim, cfg.hidden_dim, cfg.act_dim
         self.cfg = cfg
-        self._encoder = nn.Sequential(mlp(cfg.obs_dim, h, h), nn.Tanh())
+        self._encoder = nn.Sequential(mlp(cfg.wm_input_dim, h, h), nn.Tanh())
         self._action = nn.Sequential(nn.Linear(a, 64), nn.SiLU())
         self._dynamics = nn.GRUCell(64, h)
         self._latent = mlp(h, h, 2 * d)
@@ -60,7 +61,7 @@ class WorldModel(nn.Module):
         self._pose = mlp(h, h, 4)
 
     def encode(self, x: Tensor) -> Tensor:
-        """Standardized observation ``[B, O] -> [B, H]``."""
+        """World-model input ``[B, cfg.wm_input_dim] -> [B, H]``."""
         return self._encoder(x)
 
     def next(self, h: Tensor, a: Tensor) -> Tensor:
@@ -120,7 +121,7 @@ def sequence_loss(
 ) -> dict[str, Tensor]:
     """Multi-step world-model loss from one start state.
 
-    ``z0 [B, O]`` standardized start observation; ``actions [B, T, A]``; ``targets [B, T, D]``
+    ``z0 [B, O]`` world-model input of the start state; ``actions [B, T, A]``; ``targets [B, T, D]``
     obfuscated latents z~ of the states reached (eq. 1); ``rewards, conts [B, T]``;
     ``poses [B, T, 4]`` in the start frame; ``returns [B, T]`` optional value targets of the
     states reached; ``mask [B, T]`` is 0 after an episode ended. Step k is weighted by

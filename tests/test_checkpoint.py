@@ -53,3 +53,18 @@ def test_checkpoints_without_the_log_var_option_keep_the_hard_clamp(tmp_path):
     assert loaded.world_model.cfg.soft_log_var is False
     h = torch.randn(4, 32) * 10
     assert torch.equal(loaded.world_model.unc(h), agent.world_model.unc(h))
+
+
+def test_checkpoints_without_object_distances_keep_the_observation_only_input(tmp_path):
+    """``wm_object_distances`` is new: a saved config without it had a 60-d world-model input
+    (the bundled model), and must load with that input and the same hidden states."""
+    assert SamilConfig().wm_object_distances is True
+    agent = SamilAgent(SamilConfig(hidden_dim=32, wm_object_distances=False))
+    agent.save(tmp_path / "ck", Manifest())
+    manifest = json.loads((tmp_path / "ck" / "manifest.json").read_text())
+    del manifest["config"]["wm_object_distances"]
+    (tmp_path / "ck" / "manifest.json").write_text(json.dumps(manifest))
+    loaded, _ = SamilAgent.load(tmp_path / "ck")
+    assert loaded.cfg.wm_object_distances is False and loaded.cfg.wm_input_dim == 60
+    obs = torch.rand(3, 60)
+    assert torch.equal(loaded.hidden(obs), agent.hidden(obs))

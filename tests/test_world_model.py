@@ -4,7 +4,9 @@ import pytest
 import torch
 import torch.nn.functional as F
 
+from samil_core.agent import SamilAgent
 from samil_core.config import SamilConfig
+from samil_core.envs import nearest_object_distances
 from samil_core.obfuscation import obfuscate
 from samil_core.world_model import (
     WorldModel,
@@ -37,7 +39,7 @@ def test_soft_bound_stays_inside_and_keeps_its_gradient():
 def test_shapes():
     cfg = SamilConfig(hidden_dim=32)
     wm = WorldModel(cfg)
-    h = wm.encode(torch.randn(5, cfg.obs_dim))
+    h = wm.encode(torch.randn(5, cfg.wm_input_dim))
     assert h.shape == (5, 32)
     hs = wm.rollout(h, torch.rand(5, 7, 2) * 2 - 1)
     assert hs.shape == (5, 7, 32)
@@ -54,7 +56,11 @@ def test_predicted_variance_learns_obfuscation(soft_log_var: bool):
     with either bound on the log-variance."""
     torch.manual_seed(0)
     cfg = SamilConfig(
-        obs_dim=4, latent_features=(0, 1, 2, 3), hidden_dim=32, soft_log_var=soft_log_var
+        obs_dim=4,
+        latent_features=(0, 1, 2, 3),
+        hidden_dim=32,
+        soft_log_var=soft_log_var,
+        wm_object_distances=False,  # a toy input without lidars
     )
     wm = WorldModel(cfg)
     opt = torch.optim.Adam(wm.parameters(), lr=3e-3)
@@ -79,3 +85,18 @@ def test_predicted_variance_learns_obfuscation(soft_log_var: bool):
         safe = z0[:, 0] < -0.3
     assert unc[unsafe].mean() > 0.8
     assert unc[safe].mean() < 0.2
+
+
+def test_world_model_input_appends_nearest_object_distances():
+    """Bins read (3 - d) / 3: the strongest bin of each lidar group gives the closest distance,
+    mapped from [0, 3] m to [-1, 1]; an empty group reads 3 m."""
+    agent = SamilAgent(SamilConfig(hidden_dim=16))
+    obs = torch.zeros(1, 60)
+    obs[0, 12 + 5] = 0.5  # goal at 1.5 m
+    obs[0, 28 + 2], obs[0, 28 + 9] = 0.9, 0.6  # hazards at 0.3 m and 1.2 m
+    assert torch.allclose(nearest_object_distances(obs), torch.tensor([[1.5, 0.3, 3.0]]))
+    x = agent.world_model_input(obs)
+    assert x.shape == (1, agent.cfg.wm_input_dim) == (1, 63)
+    assert torch.allclose(x[0, :60], agent.encoder.standardize(obs)[0])
+    assert torch.allclose(x[0, 60:], torch.tensor([0.0, -0.8, 1.0]))
+    assert agent.hidden(obs).shape == (1, 16)
