@@ -560,6 +560,19 @@ def train(args: TrainArgs) -> dict[str, Any]:
     return metrics
 
 
+def train_command(args: TrainArgs) -> str:
+    """The ``scripts/train_samil.py`` command line of a run (non-default options included)."""
+    cmd = (
+        f"python scripts/train_samil.py --seed {args.seed} --env-steps {args.env_steps} "
+        f"--score-source {args.score_source}"
+    )
+    if args.updates_per_chunk != TrainArgs.updates_per_chunk:
+        cmd += f" --updates-per-chunk {args.updates_per_chunk}"
+    if args.config.get("soft_log_var"):
+        cmd += " --soft-log-var"
+    return cmd
+
+
 def save_agent(
     agent: SamilAgent,
     path: Path,
@@ -575,8 +588,7 @@ def save_agent(
             name=f"samil-seed{args.seed}",
             seed=args.seed,
             env_steps=env_steps,
-            command=f"python scripts/train_samil.py --seed {args.seed} "
-            f"--env-steps {args.env_steps} --score-source {args.score_source}",
+            command=train_command(args),
             metrics={k: v for k, v in metrics.items() if not isinstance(v, list)},
             notes=f"joint embedding: {joint_info}; score source: {args.score_source} "
             "(world-model targets: calibration 'agent', sharpness 3)",
