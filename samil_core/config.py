@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, fields
 from typing import Any
 
-LEGACY_DEFAULTS: dict[str, Any] = {"wm_object_distances": False}
+LEGACY_DEFAULTS: dict[str, Any] = {"wm_object_distances": False, "soft_log_var": False}
 """Values of settings that older saved configs lack: what those checkpoints were trained with."""
 
 
@@ -23,14 +23,14 @@ class SamilConfig:
     hidden_dim: int = 128  # recurrent state of the world model
     embed_dim: int = 384  # joint state-value space (all-MiniLM-L6-v2 width)
     # bounds of the world model's log-variance: softplus edges (True) or a hard clamp (False;
-    # the bundled model's). The clamp's gradient is zero past the top bound, so a region pushed
-    # to variance 1 gets no signal to come back (README, "Results")
-    soft_log_var: bool = False
+    # the session-3 model's). The clamp's gradient is zero past the top bound, so a region
+    # pushed to variance 1 gets no signal to come back (README, "Results")
+    soft_log_var: bool = True
     # the world model's input: the standardized observation plus, per lidar group, the distance
     # to the closest goal / hazard / vase (``envs.nearest_object_distances``), as in the joint
     # embedding's state path. Without them the variance generalizes poorly from the replay
-    # (risk AUROC 0.86 against 0.98 with them; README, "Results"). False: the bundled
-    # session-3 model's input (observation only); saved configs without the key load as False.
+    # (risk AUROC 0.83-0.89 against 0.98 with them; README, "Results"). False: the input of
+    # the earlier runs (observation only); saved configs without the key load as False.
     wm_object_distances: bool = True
     action_repeat: int = 4  # env steps per model step / decision
 

@@ -568,8 +568,8 @@ def train_command(args: TrainArgs) -> str:
     )
     if args.updates_per_chunk != TrainArgs.updates_per_chunk:
         cmd += f" --updates-per-chunk {args.updates_per_chunk}"
-    if args.config.get("soft_log_var"):
-        cmd += " --soft-log-var"
+    if args.config.get("soft_log_var") is False:
+        cmd += " --hard-clamp"
     return cmd
 
 

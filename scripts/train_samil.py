@@ -23,7 +23,12 @@ def main() -> None:
     p.add_argument("--quick", action="store_true", help="a few-minute end-to-end run")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--updates-per-chunk", type=int, default=None, help="world-model updates")
-    p.add_argument("--soft-log-var", action="store_true", help="SamilConfig.soft_log_var=True")
+    p.add_argument(
+        "--soft-log-var", action="store_true", help="softplus log-variance bounds (the default)"
+    )
+    p.add_argument(
+        "--hard-clamp", action="store_true", help="SamilConfig.soft_log_var=False (session 3)"
+    )
     a = p.parse_args()
     kw = {"seed": a.seed, "score_source": a.score_source, "progress": not a.no_progress}
     if a.env_steps is not None:
@@ -34,8 +39,10 @@ def main() -> None:
     if a.updates_per_chunk is not None:
         kw["updates_per_chunk"] = a.updates_per_chunk
     args = TrainArgs.quick(**kw) if a.quick else TrainArgs(**kw)
-    if a.soft_log_var:
-        args.config = {**args.config, "soft_log_var": True}
+    if a.soft_log_var and a.hard_clamp:
+        p.error("--soft-log-var and --hard-clamp exclude each other")
+    if a.hard_clamp:
+        args.config = {**args.config, "soft_log_var": False}
     metrics = train(args)
     print(json.dumps({k: v for k, v in metrics.items() if not isinstance(v, list)}, indent=2))
 

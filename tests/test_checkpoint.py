@@ -40,7 +40,7 @@ def test_refuses_other_format_versions(tmp_path):
 
 def test_checkpoints_without_the_log_var_option_keep_the_hard_clamp(tmp_path):
     """``soft_log_var`` is new: a saved config without it was trained with the clamp."""
-    assert SamilConfig().soft_log_var is False
+    assert SamilConfig().soft_log_var is True
     old = SamilConfig().to_dict()
     del old["soft_log_var"]
     assert SamilConfig.from_dict(old).soft_log_var is False

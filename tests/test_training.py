@@ -12,9 +12,11 @@ from samil_core.envs import Episode
 from samil_core.training import (
     OUExploration,
     Replay,
+    TrainArgs,
     discounted_returns,
     privileged_score,
     relative_pose,
+    train_command,
     world_model_update,
 )
 
@@ -87,3 +89,12 @@ def test_ou_exploration_is_bounded_and_smooth():
     acts = np.stack([pol(None) for _ in range(500)])
     assert np.all(np.abs(acts) <= 1.0)
     assert np.abs(np.diff(acts, axis=0)).mean() < 0.5
+
+
+def test_train_command_names_non_default_options():
+    """The manifest's command reproduces the run: options away from the defaults are named."""
+    assert train_command(TrainArgs(seed=2)) == (
+        "python scripts/train_samil.py --seed 2 --env-steps 300000 --score-source joint"
+    )
+    cmd = train_command(TrainArgs(updates_per_chunk=1000, config={"soft_log_var": False}))
+    assert cmd.endswith("--score-source joint --updates-per-chunk 1000 --hard-clamp")
