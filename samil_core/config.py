@@ -84,7 +84,9 @@ class SamilConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> SamilConfig:
-        """Build from a dict, ignoring unknown keys (older or newer checkpoints)."""
+        """Build from a saved config (a checkpoint's manifest): unknown keys are ignored (newer
+        checkpoints), and keys it lacks take ``LEGACY_DEFAULTS`` (what older checkpoints were
+        trained with), else the dataclass default."""
         names = {f.name for f in fields(cls)}
         kw = {**LEGACY_DEFAULTS, **{k: v for k, v in d.items() if k in names}}
         if "latent_features" in kw:
