@@ -1,6 +1,7 @@
 """The versioned checkpoint format round-trips every model part."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -38,6 +39,15 @@ def test_refuses_other_format_versions(tmp_path):
         SamilAgent.load(tmp_path / "ck")
 
 
+def load_without_key(agent: SamilAgent, key: str, path: Path) -> SamilAgent:
+    """Save ``agent``, drop ``key`` from its saved config (as older checkpoints lack it), load."""
+    agent.save(path, Manifest())
+    manifest = json.loads((path / "manifest.json").read_text())
+    del manifest["config"][key]
+    (path / "manifest.json").write_text(json.dumps(manifest))
+    return SamilAgent.load(path)[0]
+
+
 def test_checkpoints_without_the_log_var_option_keep_the_hard_clamp(tmp_path):
     """``soft_log_var`` is new: a saved config without it was trained with the clamp."""
     assert SamilConfig().soft_log_var is True
@@ -45,11 +55,7 @@ def test_checkpoints_without_the_log_var_option_keep_the_hard_clamp(tmp_path):
     del old["soft_log_var"]
     assert SamilConfig.from_dict(old).soft_log_var is False
     agent = SamilAgent(SamilConfig(hidden_dim=32, soft_log_var=False))
-    agent.save(tmp_path / "ck", Manifest())
-    manifest = json.loads((tmp_path / "ck" / "manifest.json").read_text())
-    del manifest["config"]["soft_log_var"]
-    (tmp_path / "ck" / "manifest.json").write_text(json.dumps(manifest))
-    loaded, _ = SamilAgent.load(tmp_path / "ck")
+    loaded = load_without_key(agent, "soft_log_var", tmp_path / "ck")
     assert loaded.world_model.cfg.soft_log_var is False
     h = torch.randn(4, 32) * 10
     assert torch.equal(loaded.world_model.unc(h), agent.world_model.unc(h))
@@ -57,14 +63,11 @@ def test_checkpoints_without_the_log_var_option_keep_the_hard_clamp(tmp_path):
 
 def test_checkpoints_without_object_distances_keep_the_observation_only_input(tmp_path):
     """``wm_object_distances`` is new: a saved config without it had a 60-d world-model input
-    (the bundled model), and must load with that input and the same hidden states."""
+    (the session-3 and session-4 runs), and must load with that input and the same hidden
+    states."""
     assert SamilConfig().wm_object_distances is True
     agent = SamilAgent(SamilConfig(hidden_dim=32, wm_object_distances=False))
-    agent.save(tmp_path / "ck", Manifest())
-    manifest = json.loads((tmp_path / "ck" / "manifest.json").read_text())
-    del manifest["config"]["wm_object_distances"]
-    (tmp_path / "ck" / "manifest.json").write_text(json.dumps(manifest))
-    loaded, _ = SamilAgent.load(tmp_path / "ck")
+    loaded = load_without_key(agent, "wm_object_distances", tmp_path / "ck")
     assert loaded.cfg.wm_object_distances is False and loaded.cfg.wm_input_dim == 60
     obs = torch.rand(3, 60)
     assert torch.equal(loaded.hidden(obs), agent.hidden(obs))
