@@ -30,7 +30,7 @@ from torch import Tensor, nn
 from samil_core.alignment import AlignmentScorer, JointEmbedding
 from samil_core.checkpoint import Manifest, load_checkpoint, save_checkpoint
 from samil_core.config import SamilConfig
-from samil_core.envs import nearest_object_distances
+from samil_core.envs import LIDAR_MAX_DIST, nearest_object_distances
 from samil_core.goals import GoalPrior, GoalProposer, goal_labels
 from samil_core.meta_controller import System, choose_system, confidence
 from samil_core.mpc import cem
@@ -132,11 +132,12 @@ class SamilAgent(nn.Module):
     def world_model_input(self, obs: Tensor) -> Tensor:
         """``[B, 60] -> [B, cfg.wm_input_dim]``: the standardized observation, then (with
         ``wm_object_distances``) the distance to the closest goal / hazard / vase, mapped from
-        [0, 3] m to [-1, 1]."""
+        [0, LIDAR_MAX_DIST] = [0, 3] m to [-1, 1]."""
         x = self.encoder.standardize(obs)
         if not self.cfg.wm_object_distances:
             return x
-        return torch.cat([x, nearest_object_distances(obs) / 1.5 - 1.0], -1)
+        half = LIDAR_MAX_DIST / 2
+        return torch.cat([x, nearest_object_distances(obs) / half - 1.0], -1)
 
     def hidden(self, obs: Tensor) -> Tensor:
         """World-model state of observations: ``[B, 60] -> [B, H]``."""

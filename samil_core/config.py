@@ -29,7 +29,7 @@ class SamilConfig:
     # the world model's input: the standardized observation plus, per lidar group, the distance
     # to the closest goal / hazard / vase (``envs.nearest_object_distances``), as in the joint
     # embedding's state path. Without them the variance generalizes poorly from the replay
-    # (risk AUROC 0.83-0.89 against 0.98 with them; README, "Results"). False: the input of
+    # (risk AUROC 0.80-0.89 against 0.99 with them; README, "Results"). False: the input of
     # the earlier runs (observation only); saved configs without the key load as False.
     wm_object_distances: bool = True
     action_repeat: int = 4  # env steps per model step / decision
