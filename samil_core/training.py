@@ -9,7 +9,8 @@ One run (``train(TrainArgs) -> metrics``):
      the alignment model, so misaligned states are noise and predicted variance rises there;
      rewards, poses (privileged labels, training time only), continuation and discounted
      returns (the value head) are trained beside them (eq. 3);
-   - the goal prior pi(g|s) is distilled from SPUCT visit counts on replayed states (MuZero);
+   - the goal prior pi(g|s) is distilled from SPUCT on replayed states (MuZero): the target is
+     the search's completed-Q improved policy (``improved_policy``; Gumbel MuZero);
    - the agent collects the next chunk in the loop (with action noise);
    - the learning curve is evaluated every ``eval_every`` env steps.
 3. ``final_updates`` more world-model updates on the full replay (no more env steps: the
@@ -53,8 +54,12 @@ from samil_core.envs import (
     run_episode,
 )
 from samil_core.evaluation import LearningCurve, eval_seeds, evaluate
-from samil_core.spuct import search
+from samil_core.spuct import SearchResult, search
 from samil_core.world_model import sequence_loss
+
+PRIOR_Q_SCALE = 6.6
+"""Weight of the normalized completed Q in the prior's target: mctx's default
+``(c_visit + max N) * c_scale = (50 + 16) * 0.1`` for a 16-simulation search."""
 
 ScoreFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 """``(obs [N, 60], priv [N, 24]) -> alignment score [N]`` in [0, 1]."""
@@ -74,6 +79,9 @@ class TrainArgs:
     lr: float = 1e-3
     action_noise: float = 0.3
     distill_states: int = 1024
+    final_distill_states: int = 2048
+    prior_target: str = "completed_q"  # completed_q | visits (``distill_goal_prior``)
+    prior_epochs: int = 200
     eval_every: int = 50_000
     eval_episodes: int = 3
     final_eval_episodes: int = 20
@@ -99,6 +107,7 @@ class TrainArgs:
             final_updates=60,
             batch_size=64,
             distill_states=16,
+            final_distill_states=16,
             eval_every=3_000,
             eval_episodes=1,
             final_eval_episodes=2,
@@ -338,10 +347,34 @@ def world_model_update(
     return {k: float(v) for k, v in losses.items()}
 
 
+def improved_policy(res: SearchResult, scale: float = PRIOR_Q_SCALE) -> np.ndarray:
+    """The goal prior's distillation target from one root search, ``[K]``.
+
+    ``softmax(log pi(g|s) + scale * q_hat(g))`` over the unpruned goals, ``q_hat`` the root's
+    completed Q (backed-up mean where visited, ``r + discount * V`` otherwise) min-max scaled to
+    [0, 1] over them; pruned goals get 0. This is Gumbel MuZero's completed-Q target
+    (Danihelka et al., 2022): unlike the visit counts of a 16-simulation search, which mostly
+    echo the prior, it moves the prior toward every goal the model rates higher.
+    """
+    keep = ~res.pruned
+    q = res.q[keep]
+    q_hat = (res.q - q.min()) / max(float(q.max() - q.min()), 1e-6)
+    logits = np.log(np.maximum(res.prior, 1e-8)) + scale * q_hat
+    logits = np.where(keep, logits, -np.inf)
+    z = np.exp(logits - logits.max())
+    return z / z.sum()
+
+
 def distill_goal_prior(
-    agent: SamilAgent, obs: np.ndarray, opt: torch.optim.Optimizer, epochs: int = 40
+    agent: SamilAgent,
+    obs: np.ndarray,
+    opt: torch.optim.Optimizer,
+    target: str = "completed_q",
+    epochs: int = 200,
 ) -> float:
-    """Fit pi(g|s) to SPUCT root visit distributions on ``obs [N, 60]`` (MuZero-style)."""
+    """Fit pi(g|s) on ``obs [N, 60]`` to one root search per state: its improved policy
+    (``target="completed_q"``) or its visit distribution (``"visits"``, the runs before
+    session 6, with ``epochs=40``)."""
     params = agent.search_params()
     targets, hs, goals = [], [], []
     with torch.no_grad():
@@ -351,8 +384,13 @@ def distill_goal_prior(
             g = agent.goal_proposer(o_t)
             root = agent._expansion(h, torch.tensor([IDENTITY_POSE]), g[0], g)
             res = search(root, lambda node, g=g: agent.expand(node, g[0, -1:]), params)
-            v = res.visits.astype(np.float32)
-            targets.append(v / max(v.sum(), 1.0))
+            if target == "completed_q":
+                targets.append(improved_policy(res).astype(np.float32))
+            elif target == "visits":
+                v = res.visits.astype(np.float32)
+                targets.append(v / max(v.sum(), 1.0))
+            else:
+                raise ValueError(f"unknown prior target {target!r}")
             hs.append(h[0])
             goals.append(g[0])
     tgt = torch.as_tensor(np.stack(targets))
@@ -487,7 +525,11 @@ def train(args: TrainArgs) -> dict[str, Any]:
             )
         agent.eval()
         prior_loss = distill_goal_prior(
-            agent, replay.sample_obs(args.distill_states, rng), prior_opt
+            agent,
+            replay.sample_obs(args.distill_states, rng),
+            prior_opt,
+            args.prior_target,
+            args.prior_epochs,
         )
         chunk += 1
         row = {
@@ -531,7 +573,11 @@ def train(args: TrainArgs) -> dict[str, Any]:
     agent.eval()
     if args.final_updates:
         prior_loss = distill_goal_prior(
-            agent, replay.sample_obs(args.distill_states, rng), prior_opt
+            agent,
+            replay.sample_obs(args.final_distill_states, rng),
+            prior_opt,
+            args.prior_target,
+            args.prior_epochs,
         )
         row = {
             "env_steps": env_steps,
@@ -570,6 +616,9 @@ def train_command(args: TrainArgs) -> str:
         cmd += f" --updates-per-chunk {args.updates_per_chunk}"
     if args.config.get("soft_log_var") is False:
         cmd += " --hard-clamp"
+    if args.prior_target != TrainArgs.prior_target:
+        cmd += f" --prior-target {args.prior_target} --prior-epochs {args.prior_epochs}"
+        cmd += f" --final-distill-states {args.final_distill_states}"
     return cmd
 
 

@@ -29,6 +29,14 @@ def main() -> None:
     p.add_argument(
         "--hard-clamp", action="store_true", help="SamilConfig.soft_log_var=False (session 3)"
     )
+    p.add_argument(
+        "--prior-target",
+        default=None,
+        choices=["completed_q", "visits"],
+        help="goal-prior distillation target (default completed_q; visits: the earlier runs)",
+    )
+    p.add_argument("--prior-epochs", type=int, default=None)
+    p.add_argument("--final-distill-states", type=int, default=None)
     a = p.parse_args()
     kw = {"seed": a.seed, "score_source": a.score_source, "progress": not a.no_progress}
     if a.env_steps is not None:
@@ -36,8 +44,9 @@ def main() -> None:
     root = "benchmarks/results/quick/runs" if a.quick else "benchmarks/results/runs"
     kw["out"] = a.out or f"{root}/samil/seed{a.seed}"
     kw["work"] = a.work or f"runs/samil{'-quick' if a.quick else ''}/seed{a.seed}"
-    if a.updates_per_chunk is not None:
-        kw["updates_per_chunk"] = a.updates_per_chunk
+    for name in ("updates_per_chunk", "prior_target", "prior_epochs", "final_distill_states"):
+        if getattr(a, name) is not None:
+            kw[name] = getattr(a, name)
     args = TrainArgs.quick(**kw) if a.quick else TrainArgs(**kw)
     if a.soft_log_var and a.hard_clamp:
         p.error("--soft-log-var and --hard-clamp exclude each other")

@@ -9,11 +9,13 @@ import torch
 from samil_core.agent import SamilAgent
 from samil_core.config import SamilConfig
 from samil_core.envs import Episode
+from samil_core.spuct import SearchResult
 from samil_core.training import (
     OUExploration,
     Replay,
     TrainArgs,
     discounted_returns,
+    improved_policy,
     privileged_score,
     relative_pose,
     train_command,
@@ -98,3 +100,33 @@ def test_train_command_names_non_default_options():
     )
     cmd = train_command(TrainArgs(updates_per_chunk=1000, config={"soft_log_var": False}))
     assert cmd.endswith("--score-source joint --updates-per-chunk 1000 --hard-clamp")
+    cmd = train_command(
+        TrainArgs(prior_target="visits", prior_epochs=40, final_distill_states=1024)
+    )
+    assert cmd.endswith("--prior-target visits --prior-epochs 40 --final-distill-states 1024")
+
+
+def _root_result(prior, q, pruned) -> SearchResult:
+    k = len(prior)
+    return SearchResult(
+        chosen=0,
+        defer_to_human=False,
+        visits=np.zeros(k, np.int64),
+        q=np.asarray(q, np.float64),
+        prior=np.asarray(prior, np.float64),
+        unc=np.zeros(k),
+        pruned=np.asarray(pruned, bool),
+        tree=None,
+    )
+
+
+def test_improved_policy_against_hand_computed_values():
+    """softmax(log pi + scale * q_hat) over unpruned goals, q_hat min-max scaled over them."""
+    res = _root_result([0.5, 0.25, 0.25], q=[0.0, 1.0, 5.0], pruned=[False, False, True])
+    # unpruned q = [0, 1] -> q_hat = [0, 1]; logits log 0.5 + 0, log 0.25 + 2
+    out = improved_policy(res, scale=2.0)
+    w = np.array([0.5, 0.25 * math.exp(2.0)])
+    np.testing.assert_allclose(out, [*(w / w.sum()), 0.0], rtol=1e-9)
+    # equal Q leaves the prior as it is (renormalized over the unpruned goals)
+    res = _root_result([0.2, 0.3, 0.5], q=[1.0, 1.0, 1.0], pruned=[False, False, False])
+    np.testing.assert_allclose(improved_policy(res), [0.2, 0.3, 0.5], rtol=1e-9)
