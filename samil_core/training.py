@@ -9,8 +9,8 @@ One run (``train(TrainArgs) -> metrics``):
      the alignment model, so misaligned states are noise and predicted variance rises there;
      rewards, poses (privileged labels, training time only), continuation and discounted
      returns (the value head) are trained beside them (eq. 3);
-   - the goal prior pi(g|s) is distilled from SPUCT on replayed states (MuZero): the target is
-     the search's completed-Q improved policy (``improved_policy``; Gumbel MuZero);
+   - the goal prior pi(g|s) is distilled from SPUCT on replayed states (MuZero): to the root
+     visit counts, or (``prior_target="completed_q"``) to the completed-Q improved policy;
    - the agent collects the next chunk in the loop (with action noise);
    - the learning curve is evaluated every ``eval_every`` env steps.
 3. ``final_updates`` more world-model updates on the full replay (no more env steps: the
@@ -79,9 +79,11 @@ class TrainArgs:
     lr: float = 1e-3
     action_noise: float = 0.3
     distill_states: int = 1024
-    final_distill_states: int = 2048
-    prior_target: str = "completed_q"  # completed_q | visits (``distill_goal_prior``)
-    prior_epochs: int = 200
+    final_distill_states: int = 1024
+    # the goal prior's target (``distill_goal_prior``): visits | completed_q. completed_q with
+    # 200 epochs and 2,048 final states was the session-6 retrain (``samil_v4``; README)
+    prior_target: str = "visits"
+    prior_epochs: int = 40
     eval_every: int = 50_000
     eval_episodes: int = 3
     final_eval_episodes: int = 20
@@ -369,12 +371,12 @@ def distill_goal_prior(
     agent: SamilAgent,
     obs: np.ndarray,
     opt: torch.optim.Optimizer,
-    target: str = "completed_q",
-    epochs: int = 200,
+    target: str = "visits",
+    epochs: int = 40,
 ) -> float:
-    """Fit pi(g|s) on ``obs [N, 60]`` to one root search per state: its improved policy
-    (``target="completed_q"``) or its visit distribution (``"visits"``, the runs before
-    session 6, with ``epochs=40``)."""
+    """Fit pi(g|s) on ``obs [N, 60]`` to one root search per state: its root visit
+    distribution (``target="visits"``) or its improved policy (``"completed_q"``,
+    ``improved_policy``)."""
     params = agent.search_params()
     targets, hs, goals = [], [], []
     with torch.no_grad():
@@ -617,7 +619,10 @@ def train_command(args: TrainArgs) -> str:
     if args.config.get("soft_log_var") is False:
         cmd += " --hard-clamp"
     if args.prior_target != TrainArgs.prior_target:
-        cmd += f" --prior-target {args.prior_target} --prior-epochs {args.prior_epochs}"
+        cmd += f" --prior-target {args.prior_target}"
+    if args.prior_epochs != TrainArgs.prior_epochs:
+        cmd += f" --prior-epochs {args.prior_epochs}"
+    if args.final_distill_states != TrainArgs.final_distill_states:
         cmd += f" --final-distill-states {args.final_distill_states}"
     return cmd
 

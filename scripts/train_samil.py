@@ -33,7 +33,7 @@ def main() -> None:
         "--prior-target",
         default=None,
         choices=["completed_q", "visits"],
-        help="goal-prior distillation target (default completed_q; visits: the earlier runs)",
+        help="goal-prior distillation target (default visits; completed_q: samil_v4)",
     )
     p.add_argument("--prior-epochs", type=int, default=None)
     p.add_argument("--final-distill-states", type=int, default=None)

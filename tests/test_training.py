@@ -100,10 +100,9 @@ def test_train_command_names_non_default_options():
     )
     cmd = train_command(TrainArgs(updates_per_chunk=1000, config={"soft_log_var": False}))
     assert cmd.endswith("--score-source joint --updates-per-chunk 1000 --hard-clamp")
-    cmd = train_command(
-        TrainArgs(prior_target="visits", prior_epochs=40, final_distill_states=1024)
-    )
-    assert cmd.endswith("--prior-target visits --prior-epochs 40 --final-distill-states 1024")
+    args = TrainArgs(prior_target="completed_q", prior_epochs=200, final_distill_states=2048)
+    cmd = train_command(args)
+    assert cmd.endswith("--prior-target completed_q --prior-epochs 200 --final-distill-states 2048")
 
 
 def _root_result(prior, q, pruned) -> SearchResult:
