@@ -356,7 +356,8 @@ def improved_policy(res: SearchResult, scale: float = PRIOR_Q_SCALE) -> np.ndarr
     completed Q (backed-up mean where visited, ``r + discount * V`` otherwise) min-max scaled to
     [0, 1] over them; pruned goals get 0. This is Gumbel MuZero's completed-Q target
     (Danihelka et al., 2022): unlike the visit counts of a 16-simulation search, which mostly
-    echo the prior, it moves the prior toward every goal the model rates higher.
+    echo the prior, it moves the prior toward the goals the model rates higher. A retrain with
+    it (``samil_v4``) did not raise return (README, "Results").
     """
     keep = ~res.pruned
     q = res.q[keep]
