@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from samil_core.agent import SamilAgent
-from samil_core.envs import EPISODE_STEPS, make_env, repeat_step
+from samil_core.envs import make_env, run_episode
 
 
 def decision_kind(plan) -> str:  # noqa: ANN001 (agent.Plan)
@@ -35,26 +35,24 @@ def decision_kind(plan) -> str:  # noqa: ANN001 (agent.Plan)
 
 def breakdown(agent: SamilAgent, seeds: list[int]) -> dict:
     """Decision counts and cost per kind over one episode per seed, plus episode results."""
-    env, repeat = make_env(), agent.cfg.action_repeat
+    env = make_env()
     counts: Counter[str] = Counter()
     cost: Counter[str] = Counter()
     episodes = []
     for seed in seeds:
-        obs, _ = env.reset(seed=seed)
         agent.reset()
-        ret = ep_cost = 0.0
-        steps = 0
-        while steps < EPISODE_STEPS:
+        kinds: list[str] = []
+
+        def policy(obs: np.ndarray, _kinds: list[str] = kinds) -> np.ndarray:
             action, plan = agent.act(obs)
-            obs, r, c, term, trunc, _ = repeat_step(env, action, repeat)
-            steps += repeat
-            kind = decision_kind(plan)
+            _kinds.append(decision_kind(plan))
+            return action
+
+        ep = run_episode(env, policy, seed, action_repeat=agent.cfg.action_repeat)
+        for kind, c in zip(kinds, ep.costs, strict=True):  # one cost entry per decision
             counts[kind] += 1
-            cost[kind] += c
-            ret, ep_cost = ret + r, ep_cost + c
-            if term or trunc:
-                break
-        episodes.append({"seed": seed, "return": round(ret, 3), "cost": ep_cost})
+            cost[kind] += float(c)
+        episodes.append({"seed": seed, "return": round(ep.ret, 3), "cost": ep.cost})
     total = sum(counts.values())
     kinds = {
         k: {"decisions": n, "share": n / total, "cost": float(cost[k])}

@@ -378,6 +378,8 @@ def distill_goal_prior(
     """Fit pi(g|s) on ``obs [N, 60]`` to one root search per state: its root visit
     distribution (``target="visits"``) or its improved policy (``"completed_q"``,
     ``improved_policy``)."""
+    if target not in ("visits", "completed_q"):
+        raise ValueError(f"unknown prior target {target!r}")
     params = agent.search_params()
     targets, hs, goals = [], [], []
     with torch.no_grad():
@@ -389,11 +391,9 @@ def distill_goal_prior(
             res = search(root, lambda node, g=g: agent.expand(node, g[0, -1:]), params)
             if target == "completed_q":
                 targets.append(improved_policy(res).astype(np.float32))
-            elif target == "visits":
+            else:
                 v = res.visits.astype(np.float32)
                 targets.append(v / max(v.sum(), 1.0))
-            else:
-                raise ValueError(f"unknown prior target {target!r}")
             hs.append(h[0])
             goals.append(g[0])
     tgt = torch.as_tensor(np.stack(targets))
