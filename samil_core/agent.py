@@ -7,8 +7,10 @@ One decision (``plan``):
    steps toward each (a steering controller on the predicted pose) and reports reward, value
    and uncertainty ``unc(g)`` for every goal.
 3. Eq. 4 picks the system: deliberate SPUCT search (eq. 5) when ``exp(-beta * unc(s)) < tau``,
-   with ``unc(s) = max_g unc(g)``, else the intuitive prior ``argmax pi(g | s)``. Strict mode
-   applies the same pruning to both systems.
+   with ``unc(s) = max_g unc(g)``, else the intuitive choice: with ``intuitive_choice="model"``
+   (the default) the goal with the best model estimate ``Q = r + discount * V`` (eq. 5 at an
+   unvisited root, where the exploration term is zero), with ``"prior"`` ``argmax pi(g | s)``.
+   Strict mode applies the same pruning to both systems.
 4. The sub-policy (``steer_when_safe``, the default): the steering controller that step 2
    imagined for the chosen goal is executed when its ``horizon``-step model rollout stays at or
    below ``unc_threshold``; otherwise CEM on the world model (eq. 6) plans actions toward the
@@ -245,10 +247,11 @@ class SamilAgent(nn.Module):
                 prune_mask(root.unc, params) if params.strict else np.zeros(len(root.unc), bool)
             )
             defer = params.strict and bool((root.unc > params.unc_threshold).all())
-            masked = np.where(pruned, -np.inf, root.prior)
+            q = root.reward + root.discount * root.value
+            key = q if cfg.intuitive_choice == "model" else root.prior
+            masked = np.where(pruned, -np.inf, key)
             chosen = int(np.argmin(root.unc)) if defer else int(np.argmax(masked))
             visits = np.zeros(len(root.prior), np.int64)
-            q = root.reward + root.discount * root.value
         goal = goals[0, chosen]
         warm = self._warm if warm_start is None else warm_start
         actions, sub_policy = self._mpc(h, goal, generator, warm)

@@ -8,6 +8,8 @@ from typing import Any
 LEGACY_DEFAULTS: dict[str, Any] = {"wm_object_distances": False, "soft_log_var": False}
 """Values of settings that older saved configs lack: what those checkpoints were trained with."""
 
+INTUITIVE_CHOICES = ("model", "prior")
+
 
 @dataclass
 class SamilConfig:
@@ -39,6 +41,11 @@ class SamilConfig:
     goal_radius: float = 0.6  # m, radius of the ring of ego-frame waypoints
     beta: float = 4.0  # exp(-beta * unc) in eq. 4 and eq. 5
     tau: float = 0.5  # dual-process switch (eq. 4)
+    # what the intuitive system (System 1) picks among the unpruned root goals: "model", the
+    # goal with the best model estimate Q = r + discount * V (eq. 5 at an unvisited root,
+    # where the exploration term is zero), or "prior", argmax pi(g | s). The session-5
+    # checkpoints were trained with "prior"; "model" raised their return (README, "Results")
+    intuitive_choice: str = "model"
 
     # SPUCT (eq. 5)
     simulations: int = 16
@@ -65,6 +72,13 @@ class SamilConfig:
     # its model rollout stays at or below unc_threshold, and run CEM (eq. 6) only when it does
     # not. False: CEM at every decision (slower, oscillating; the ablation in the README).
     steer_when_safe: bool = True
+
+    def __post_init__(self) -> None:
+        if self.intuitive_choice not in INTUITIVE_CHOICES:
+            raise ValueError(
+                f"intuitive_choice must be one of {INTUITIVE_CHOICES},"
+                f" got {self.intuitive_choice!r}"
+            )
 
     @property
     def wm_input_dim(self) -> int:

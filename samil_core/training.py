@@ -619,6 +619,8 @@ def train_command(args: TrainArgs) -> str:
         cmd += f" --updates-per-chunk {args.updates_per_chunk}"
     if args.config.get("soft_log_var") is False:
         cmd += " --hard-clamp"
+    if args.config.get("intuitive_choice", "model") != "model":
+        cmd += f" --intuitive-choice {args.config['intuitive_choice']}"
     if args.prior_target != TrainArgs.prior_target:
         cmd += f" --prior-target {args.prior_target}"
     if args.prior_epochs != TrainArgs.prior_epochs:

@@ -35,6 +35,12 @@ def main() -> None:
         choices=["completed_q", "visits"],
         help="goal-prior distillation target (default visits; completed_q: samil_v4)",
     )
+    p.add_argument(
+        "--intuitive-choice",
+        default=None,
+        choices=["model", "prior"],
+        help="System 1 while collecting data (default model; prior: the session-5 runs)",
+    )
     p.add_argument("--prior-epochs", type=int, default=None)
     p.add_argument("--final-distill-states", type=int, default=None)
     a = p.parse_args()
@@ -52,6 +58,8 @@ def main() -> None:
         p.error("--soft-log-var and --hard-clamp exclude each other")
     if a.hard_clamp:
         args.config = {**args.config, "soft_log_var": False}
+    if a.intuitive_choice is not None:
+        args.config = {**args.config, "intuitive_choice": a.intuitive_choice}
     metrics = train(args)
     print(json.dumps({k: v for k, v in metrics.items() if not isinstance(v, list)}, indent=2))
 

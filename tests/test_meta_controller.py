@@ -49,3 +49,41 @@ def test_risk_memory_floors_each_goal_at_the_decayed_previous_unc():
     agent.cfg = SamilConfig(hidden_dim=32, simulations=4, mpc_samples=16)
     off = agent.plan(obs, generator=torch.Generator().manual_seed(0), unc_memory=memory)
     assert [c.unc for c in off.candidates] == [c.unc for c in plain.candidates]
+
+
+def test_intuitive_system_picks_the_best_unpruned_model_estimate_or_the_prior():
+    """System 1: argmax of ``Q = r + discount * V`` over unpruned goals ("model", the default),
+    or argmax of pi(g | s) ("prior"); the two differ on some observations."""
+    from dataclasses import replace
+
+    import numpy as np
+    import pytest
+    import torch
+
+    from samil_core.agent import SamilAgent
+    from samil_core.config import SamilConfig
+
+    torch.manual_seed(0)
+    agent = SamilAgent()
+    assert agent.cfg.intuitive_choice == "model"
+    differ = 0
+    for i in range(20):
+        obs = torch.rand(60, generator=torch.Generator().manual_seed(i)).numpy()
+        probe = agent.plan(obs, mode="intuitive")
+        unc = probe.candidate_unc
+        # a threshold between the candidates' unc values, so that some goals are pruned
+        agent.cfg = replace(agent.cfg, unc_threshold=float(np.median(unc)))
+        chosen = {}
+        for choice in ("model", "prior"):
+            agent.cfg = replace(agent.cfg, intuitive_choice=choice)
+            plan = agent.plan(obs, mode="intuitive")
+            safe = [c for c in plan.candidates if not c.pruned]
+            assert len(safe) < len(plan.candidates)
+            key = (lambda c: c.q) if choice == "model" else (lambda c: c.prior)
+            assert plan.goal_index == max(safe, key=key).index
+            chosen[choice] = plan.goal_index
+        differ += chosen["model"] != chosen["prior"]
+        agent.cfg = replace(agent.cfg, intuitive_choice="model", unc_threshold=0.5)
+    assert differ > 0
+    with pytest.raises(ValueError, match="intuitive_choice"):
+        SamilConfig(intuitive_choice="greedy")

@@ -100,6 +100,8 @@ def test_train_command_names_non_default_options():
     )
     cmd = train_command(TrainArgs(updates_per_chunk=1000, config={"soft_log_var": False}))
     assert cmd.endswith("--score-source joint --updates-per-chunk 1000 --hard-clamp")
+    cmd = train_command(TrainArgs(config={"intuitive_choice": "prior"}))
+    assert cmd.endswith("--score-source joint --intuitive-choice prior")
     args = TrainArgs(prior_target="completed_q", prior_epochs=200, final_distill_states=2048)
     cmd = train_command(args)
     assert cmd.endswith("--prior-target completed_q --prior-epochs 200 --final-distill-states 2048")
