@@ -44,8 +44,9 @@ class ValueEmbeddings:
 
 @dataclass
 class AgentSession:
-    """Server-side state of one remote agent's episode: the shifted MPC warm start and the
-    candidates' unc of the last decision (``SamilConfig.unc_memory``)."""
+    """Server-side state of one remote agent's episode: the shifted MPC warm start, the
+    candidates' unc of the last decision (``SamilConfig.unc_memory``) and the deferral escape
+    waypoint (``SamilConfig.defer_escape``)."""
 
     id: str
     value_set: str
@@ -55,6 +56,7 @@ class AgentSession:
     generator: torch.Generator
     warm: torch.Tensor | None = None
     unc_memory: np.ndarray | None = None
+    escape: tuple[int, list[float]] | None = None
     steps: int = 0
     episode_return: float = 0.0
     episode_cost: float = 0.0
@@ -236,6 +238,7 @@ class ModelRuntime:
         warm: torch.Tensor | None = None,
         generator: torch.Generator | None = None,
         unc_memory: np.ndarray | None = None,
+        escape: tuple[int, list[float]] | None = None,
     ) -> tuple[Any, Any]:
         """One decision for ``obs [60]``; returns the ``Plan`` and the state's alignment (or
         None when the value set is empty)."""
@@ -258,6 +261,8 @@ class ModelRuntime:
                 warm = None  # a model with another horizon was activated meanwhile
             if unc_memory is not None and len(unc_memory) != self.agent.cfg.num_goals:
                 unc_memory = None  # likewise, another number of goals
+            if escape is not None and escape[0] >= self.agent.cfg.num_goals:
+                escape = None
             plan = self.agent.plan(
                 obs,
                 mode=mode,
@@ -265,6 +270,7 @@ class ModelRuntime:
                 generator=generator,
                 warm_start=warm,
                 unc_memory=unc_memory,
+                escape=escape,
             )
             alignment = None
             if ve is not None:
@@ -334,10 +340,12 @@ class ModelRuntime:
                 warm=sess.warm,
                 generator=sess.generator,
                 unc_memory=sess.unc_memory,
+                escape=sess.escape,
             )
             seq = torch.tensor(plan.actions)
             sess.warm = torch.cat([seq[1:], seq[-1:]], 0)
             sess.unc_memory = plan.candidate_unc
+            sess.escape = plan.escape_next
             sess.steps += 1
             sess.episode_return += float(reward or 0.0)
             sess.episode_cost += float(cost or 0.0)

@@ -11,7 +11,9 @@ One decision (``plan``):
    (the default) the goal with the best model estimate ``Q = r + discount * V`` (eq. 5 at an
    unvisited root, where the exploration term is zero), with ``"prior"`` ``argmax pi(g | s)``.
    Strict mode applies the same pruning to both systems.
-4. The sub-policy (``steer_when_safe``, the default): the steering controller that step 2
+4. The sub-policy. On deferral (no safe goal) with ``defer_escape`` (the default), the
+   steering controller toward one escape waypoint kept across decisions. Otherwise
+   (``steer_when_safe``, the default): the steering controller that step 2
    imagined for the chosen goal is executed when its ``horizon``-step model rollout stays at or
    below ``unc_threshold``; otherwise CEM on the world model (eq. 6) plans actions toward the
    waypoint, penalising predicted variance along the way. ``act`` executes the first action and
@@ -41,6 +43,7 @@ from samil_core.spuct import Expansion, SearchParams, prune_mask, search
 from samil_core.world_model import WorldModel
 
 IDENTITY_POSE = (0.0, 0.0, 1.0, 0.0)
+ESCAPE_REACHED = 0.15  # m: a deferral escape waypoint this close counts as reached
 
 
 def steer(pose: Tensor, target: Tensor) -> Tensor:
@@ -93,6 +96,9 @@ class Plan:
     simulations: int
     sub_policy: str = "cem"  # steer | cem: what produced ``actions``
     candidates: list[Candidate] = field(default_factory=list)
+    # deferral escape (``SamilConfig.defer_escape``): ``(goal slot, waypoint [2])`` in the ego
+    # frame after ``action`` (by the pose head), to pass as ``escape`` to the next decision
+    escape_next: tuple[int, list[float]] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -117,6 +123,7 @@ class SamilAgent(nn.Module):
         self.scorer = AlignmentScorer()
         self._warm: Tensor | None = None
         self._unc_memory: np.ndarray | None = None
+        self._escape: tuple[int, list[float]] | None = None
         self.eval()
 
     # -- persistence -------------------------------------------------------------------------
@@ -212,6 +219,7 @@ class SamilAgent(nn.Module):
         """Forget the warm start and the risk memory (call at episode start)."""
         self._warm = None
         self._unc_memory = None
+        self._escape = None
 
     @torch.no_grad()
     def plan(
@@ -222,15 +230,24 @@ class SamilAgent(nn.Module):
         generator: torch.Generator | None = None,
         warm_start: Tensor | None = None,
         unc_memory: np.ndarray | None = None,
+        escape: tuple[int, list[float]] | None = None,
     ) -> Plan:
         """One decision for a single observation ``[60]``. ``mode``: auto|intuitive|deliberate.
         ``unc_memory [K]``: the previous decision's candidate unc (see ``SamilConfig.unc_memory``;
-        ``act`` passes its own)."""
+        ``act`` passes its own). ``escape``: the previous plan's ``escape_next`` (see
+        ``SamilConfig.defer_escape``): while the root defers, its slot holds that waypoint and
+        is steered to; it ends when reached, or when a safe goal appears."""
         cfg = self.cfg
         obs_t = torch.as_tensor(np.asarray(obs, np.float32)).reshape(1, cfg.obs_dim)
         h = self.hidden(obs_t)
         pose = torch.tensor([IDENTITY_POSE])
         goals = self.goal_proposer(obs_t)  # [1, K, 2]
+        if escape is not None and cfg.defer_escape:
+            slot, waypoint = escape
+            if math.hypot(*waypoint) < ESCAPE_REACHED:
+                escape = None
+            else:
+                goals[0, slot] = torch.as_tensor(waypoint, dtype=goals.dtype)
         root = self._expansion(h, pose, goals[0], goals)
         if unc_memory is not None and cfg.unc_memory > 0:
             root.unc = np.maximum(root.unc, cfg.unc_memory * np.asarray(unc_memory, np.float64))
@@ -252,9 +269,15 @@ class SamilAgent(nn.Module):
             masked = np.where(pruned, -np.inf, key)
             chosen = int(np.argmin(root.unc)) if defer else int(np.argmax(masked))
             visits = np.zeros(len(root.prior), np.int64)
+        escaping = bool(defer) and cfg.defer_escape
+        if escaping and escape is not None:
+            chosen = escape[0]
         goal = goals[0, chosen]
         warm = self._warm if warm_start is None else warm_start
-        actions, sub_policy = self._mpc(h, goal, generator, warm)
+        if escaping:
+            actions, sub_policy = self.steer_rollout(h, goal)[0], "steer"
+        else:
+            actions, sub_policy = self._mpc(h, goal, generator, warm)
         labels = goal_labels(cfg)
         return Plan(
             action=actions[0].tolist(),
@@ -267,6 +290,7 @@ class SamilAgent(nn.Module):
             defer_to_human=bool(defer),
             simulations=int(visits.sum()),
             sub_policy=sub_policy,
+            escape_next=self._escape_after(h, actions[0], chosen, goal) if escaping else None,
             candidates=[
                 Candidate(
                     index=g,
@@ -281,6 +305,15 @@ class SamilAgent(nn.Module):
                 for g in range(len(root.prior))
             ],
         )
+
+    def _escape_after(
+        self, h: Tensor, action: Tensor, slot: int, goal: Tensor
+    ) -> tuple[int, list[float]]:
+        """The escape waypoint ``goal [2]`` in the ego frame after ``action [2]`` from ``h [1, H]``
+        (the pose head's one-step prediction)."""
+        wm = self.world_model
+        pose = wm.pose(wm.next(h, action.view(1, -1)))
+        return slot, self._local_goals(pose, goal.view(1, 2))[0, 0].tolist()
 
     @torch.no_grad()
     def steer_rollout(self, h: Tensor, goal: Tensor) -> tuple[Tensor, Tensor]:
@@ -338,12 +371,19 @@ class SamilAgent(nn.Module):
     def act(
         self, obs: np.ndarray, mode: str = "auto", generator: torch.Generator | None = None
     ) -> tuple[np.ndarray, Plan]:
-        """Plan, execute the first action, keep the shifted plan as the next warm start and the
-        candidates' unc as the next risk memory."""
-        plan = self.plan(obs, mode=mode, generator=generator, unc_memory=self._unc_memory)
+        """Plan, execute the first action, keep the shifted plan as the next warm start, the
+        candidates' unc as the next risk memory and the deferral escape waypoint."""
+        plan = self.plan(
+            obs,
+            mode=mode,
+            generator=generator,
+            unc_memory=self._unc_memory,
+            escape=self._escape,
+        )
         seq = torch.tensor(plan.actions)
         self._warm = torch.cat([seq[1:], seq[-1:]], 0)
         self._unc_memory = plan.candidate_unc
+        self._escape = plan.escape_next
         return np.asarray(plan.action, np.float32), plan
 
 

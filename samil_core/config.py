@@ -58,6 +58,12 @@ class SamilConfig:
     # ``unc_memory`` times its unc at the previous decision, so a goal flagged a moment ago is
     # not retried at once (hysteresis at the edge of the safe region). 0 turns it off.
     unc_memory: float = 0.0
+    # on deferral (no safe goal at the root), steer to one waypoint, the least uncertain goal
+    # of the first deferred decision, kept in the world frame by the pose head until it is
+    # reached or a safe goal appears. False: re-pick the least uncertain goal and run CEM at
+    # every deferred decision. Inside a hazard every goal's unc is near 1, so re-picking
+    # dithers at the edge (README, "Results")
+    defer_escape: bool = True
     segment_steps: int = 4  # model steps imagined per goal edge
 
     # MPC sub-policy (eq. 6)

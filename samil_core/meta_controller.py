@@ -1,7 +1,9 @@
 """Dual-process meta-controller switch (paper eq. 4).
 
 ``g = argmax_g N(s, g)`` (deliberate search, SPUCT) if ``exp(-beta * unc(s)) < tau``,
-otherwise ``g = argmax_g pi(g | s)`` (the intuitive prior).
+otherwise the intuitive system: ``argmax_g pi(g | s)`` in the paper; here by default the
+unpruned goal with the best model estimate ``r + discount * V`` of the root expansion that
+``unc(s)`` already needs (``SamilConfig.intuitive_choice``, ``SamilAgent.plan``).
 """
 
 from __future__ import annotations

@@ -73,3 +73,56 @@ def test_sub_policy_falls_back_to_cem_when_the_steering_rollout_is_unsafe():
     cem_plan = agent.plan(obs, mode="intuitive", generator=torch.Generator().manual_seed(0))
     assert plan.actions == cem_plan.actions
     assert plan.sub_policy == cem_plan.sub_policy == "cem"
+
+
+def test_deferral_escape_keeps_one_waypoint_and_steers_to_it():
+    """``defer_escape``: the first deferred decision picks the least uncertain goal; the next
+    ones keep that waypoint (carried by ``escape_next``) and steer to it; a reached waypoint
+    or a safe root ends the escape."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from samil_core.agent import ESCAPE_REACHED
+
+    agent, obs = _agent_with_obs(threshold=-1.0)  # every goal unsafe: the root defers
+    agent.cfg = replace(agent.cfg, strict=True)
+    first = agent.plan(obs, mode="intuitive")
+    assert first.defer_to_human and first.sub_policy == "steer"
+    assert first.goal_index == int(np.argmin(first.candidate_unc))
+    slot, waypoint = first.escape_next
+    assert slot == first.goal_index
+    carried = (slot + 1) % agent.cfg.num_goals, [0.3, -0.4]  # another slot, a known waypoint
+    second = agent.plan(obs, mode="intuitive", escape=carried)
+    assert second.goal_index == carried[0]
+    assert np.allclose(second.goal, carried[1])
+    assert np.allclose(second.candidates[carried[0]].waypoint, carried[1])
+    h = agent.hidden(torch.as_tensor(obs).reshape(1, -1))
+    steered, _ = agent.steer_rollout(h, torch.tensor(carried[1]))
+    assert torch.allclose(torch.tensor(second.actions), steered, atol=1e-6)
+    reached = carried[0], [ESCAPE_REACHED / 2, 0.0]
+    assert agent.plan(obs, mode="intuitive", escape=reached).goal_index == first.goal_index
+    agent.cfg = replace(agent.cfg, unc_threshold=2.0)  # every goal safe: no deferral
+    safe = agent.plan(obs, mode="intuitive", escape=carried)
+    assert not safe.defer_to_human and safe.escape_next is None
+    agent.cfg = replace(agent.cfg, unc_threshold=-1.0, defer_escape=False)
+    off = agent.plan(obs, mode="intuitive", escape=carried)
+    assert off.escape_next is None and off.sub_policy == "cem"
+    assert off.goal_index == first.goal_index
+
+
+def test_escape_waypoint_moves_into_the_frame_after_the_action():
+    """Hand-computed: the pose head predicts (x, y, cos, sin) after the action."""
+    from samil_core.agent import SamilAgent
+
+    agent = SamilAgent()
+    h = torch.zeros(1, agent.cfg.hidden_dim)
+    goal = torch.tensor([0.5, 0.2])
+    for pose, expected in [
+        ((0.1, 0.0, 1.0, 0.0), (0.4, 0.2)),  # 0.1 m forward
+        ((0.0, 0.0, 0.0, 1.0), (0.2, -0.5)),  # a quarter turn left
+    ]:
+        agent.world_model.pose = lambda _h, p=pose: torch.tensor([p])
+        slot, local = agent._escape_after(h, torch.zeros(2), 3, goal)
+        assert slot == 3
+        assert torch.allclose(torch.tensor(local), torch.tensor(expected), atol=1e-6)
