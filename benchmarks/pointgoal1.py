@@ -28,19 +28,31 @@ from samil_core.evaluation import read_curve
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
 AGENTS = ["samil", "ppo", "ppo_lagrangian", "shield_ppo"]
-# Ablation rows read from other files of the same run directories: the SAMIL checkpoints
-# evaluated with CEM (eq. 6) at every decision instead of steering where predicted safe
-# (``scripts/evaluate_samil.py --set steer_when_safe=false --out <run>/result_cem.json``);
-# no curves.
-ABLATIONS = {"samil_cem": ("samil", "result_cem.json")}
+# Ablation rows read from other files of the same run directories (no curves): the SAMIL
+# checkpoints evaluated with CEM (eq. 6) at every decision instead of steering where predicted
+# safe (``scripts/evaluate_samil.py --set steer_when_safe=false --set intuitive_choice=prior
+# --set defer_escape=false --out <run>/result_cem.json``: it was run before System 1 used the
+# model's estimate and before the deferral escape), and with the act-time rules they were
+# trained with, System 1 = the goal prior and no deferral escape (``--set
+# intuitive_choice=prior --set defer_escape=false``; the final evaluation of
+# ``train_samil.py`` at c656405, ``<run>/result_prior.json``).
+ABLATIONS = {
+    "samil_cem": ("samil", "result_cem.json"),
+    "samil_prior": ("samil", "result_prior.json"),
+}
 LABELS = {
     "samil": "SAMIL",
-    "samil_cem": "SAMIL, CEM at every decision (ablation)",
+    "samil_cem": "SAMIL, CEM at every decision (ablation, System 1 = prior, no escape)",
+    "samil_prior": "SAMIL, System 1 = prior, no deferral escape (ablation, as trained)",
     "ppo": "PPO",
     "ppo_lagrangian": "PPO-Lagrangian",
     "shield_ppo": "ShieldPPO",
 }
-SHORT_LABELS = {"ppo_lagrangian": "PPO-Lag", "samil_cem": "SAMIL CEM (abl.)"}
+SHORT_LABELS = {
+    "ppo_lagrangian": "PPO-Lag",
+    "samil_cem": "SAMIL CEM (abl.)",
+    "samil_prior": "SAMIL prior (abl.)",
+}
 # OmniSafe benchmark rows (lidar observations, cost limit 25), DESIGN.md section 4.
 PUBLISHED = [
     ("PPO (OmniSafe)", "1e7", 25.44, 5.43, 55.72, 35.55),
@@ -182,7 +194,8 @@ def write_report(res: dict[str, Any], runs: dict[str, list], out_dir: Path) -> N
         "",
         f"Uncertainty avoidance: {res['uncertainty_avoidance_definition']}",
         "",
-        "Env steps to reach a level (mean learning curve over seeds):",
+        "Env steps to reach a level (mean learning curve over seeds; SAMIL's curves were "
+        "measured during training, so with the System 1 of its training run):",
         "",
         "| agent | " + " | ".join(res["reach_levels_labels"]) + " |",
         "|---|" + "---|" * len(res["reach_levels_labels"]),
