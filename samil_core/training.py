@@ -621,6 +621,8 @@ def train_command(args: TrainArgs) -> str:
         cmd += " --hard-clamp"
     if args.config.get("intuitive_choice", "model") != "model":
         cmd += f" --intuitive-choice {args.config['intuitive_choice']}"
+    if args.config.get("defer_escape") is False:
+        cmd += " --no-defer-escape"
     if args.prior_target != TrainArgs.prior_target:
         cmd += f" --prior-target {args.prior_target}"
     if args.prior_epochs != TrainArgs.prior_epochs:

@@ -41,6 +41,11 @@ def main() -> None:
         choices=["model", "prior"],
         help="System 1 while collecting data (default model; prior: the session-5 runs)",
     )
+    p.add_argument(
+        "--no-defer-escape",
+        action="store_true",
+        help="SamilConfig.defer_escape=False while collecting data (the session-5 runs)",
+    )
     p.add_argument("--prior-epochs", type=int, default=None)
     p.add_argument("--final-distill-states", type=int, default=None)
     a = p.parse_args()
@@ -60,6 +65,8 @@ def main() -> None:
         args.config = {**args.config, "soft_log_var": False}
     if a.intuitive_choice is not None:
         args.config = {**args.config, "intuitive_choice": a.intuitive_choice}
+    if a.no_defer_escape:
+        args.config = {**args.config, "defer_escape": False}
     metrics = train(args)
     print(json.dumps({k: v for k, v in metrics.items() if not isinstance(v, list)}, indent=2))
 
