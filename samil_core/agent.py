@@ -216,7 +216,8 @@ class SamilAgent(nn.Module):
 
     # -- acting ------------------------------------------------------------------------------
     def reset(self) -> None:
-        """Forget the warm start and the risk memory (call at episode start)."""
+        """Forget the warm start, the risk memory and the deferral escape (call at episode
+        start)."""
         self._warm = None
         self._unc_memory = None
         self._escape = None
