@@ -44,19 +44,16 @@ class ValueEmbeddings:
 
 @dataclass
 class AgentSession:
-    """Server-side state of one remote agent's episode: the shifted MPC warm start, the
-    candidates' unc of the last decision (``SamilConfig.unc_memory``) and the deferral escape
-    waypoint (``SamilConfig.defer_escape``)."""
+    """Server-side state of one remote agent's episode: its planner overrides and the agent's
+    ``ActingMemory`` (warm start, deferral escape, random stream), one serializable value."""
 
     id: str
     value_set: str
     mode: str
     simulations: int | None
     seed: int
-    generator: torch.Generator
-    warm: torch.Tensor | None = None
-    unc_memory: np.ndarray | None = None
-    escape: tuple[int, list[float]] | None = None
+    planner: dict[str, Any]
+    memory: Any  # samil_core.agent.ActingMemory
     steps: int = 0
     episode_return: float = 0.0
     episode_cost: float = 0.0
@@ -134,7 +131,7 @@ class ModelRuntime:
     def warmup(self) -> None:
         obs = np.zeros(self.agent.cfg.obs_dim, np.float32)
         for mode in ("intuitive", "deliberate", "auto"):
-            self.plan(obs, crud.DEFAULT_SET, mode=mode, simulations=None, seed=0)
+            self.plan(obs, crud.DEFAULT_SET, mode=mode, seed=0)
         self.score(np.zeros((8, self.agent.cfg.obs_dim), np.float32), crud.DEFAULT_SET)
 
     @property
@@ -228,6 +225,24 @@ class ModelRuntime:
         return info
 
     # -- plan --------------------------------------------------------------------------------
+    def planner_config(self, simulations: int | None, overrides: dict[str, Any] | None) -> Any:
+        """The server's default ``PlannerConfig`` with a request's overrides (4xx when bad)."""
+        from samil_core.config import PlannerConfig
+
+        over = dict(overrides or {})
+        if simulations is not None:
+            over["simulations"] = simulations
+        sims = over.get("simulations")
+        if sims is not None and sims > self.settings.max_simulations:
+            raise Invalid(
+                f"simulations={sims} exceeds the limit {self.settings.max_simulations}"
+                " (SAMIL_MAX_SIMULATIONS)"
+            )
+        try:
+            return PlannerConfig().with_overrides(over)
+        except ValueError as e:
+            raise Invalid(str(e)) from e
+
     def plan(
         self,
         obs: np.ndarray,
@@ -235,48 +250,31 @@ class ModelRuntime:
         mode: str = "auto",
         simulations: int | None = None,
         seed: int | None = None,
-        warm: torch.Tensor | None = None,
-        generator: torch.Generator | None = None,
-        unc_memory: np.ndarray | None = None,
-        escape: tuple[int, list[float]] | None = None,
-    ) -> tuple[Any, Any]:
-        """One decision for ``obs [60]``; returns the ``Plan`` and the state's alignment (or
-        None when the value set is empty)."""
+        planner: dict[str, Any] | None = None,
+        memory: Any = None,
+    ) -> tuple[Any, Any, Any]:
+        """One decision for ``obs [60]``; returns the ``Plan``, the state's alignment (None when
+        the value set is empty) and the ``ActingMemory`` after it. Without ``memory``, a fresh
+        one with ``seed`` (default 0) fixes the decision's random numbers."""
+        from samil_core.agent import ActingMemory
+
         if self.agent is None:
             raise NotReady("the model is still loading; retry when /readyz is 200")
-        if simulations is not None and simulations > self.settings.max_simulations:
-            raise Invalid(
-                f"simulations={simulations} exceeds the limit {self.settings.max_simulations}"
-                " (SAMIL_MAX_SIMULATIONS)"
-            )
-        if generator is None and seed is not None:
-            generator = torch.Generator().manual_seed(int(seed))
+        config = self.planner_config(simulations, planner)
+        if memory is None:
+            memory = ActingMemory(seed=int(seed or 0))
         try:
             ve = self.value_embeddings(value_set)
         except Conflict:
             ve = None  # an empty set does not stop planning; it just has no alignment
         obs = np.asarray(obs, np.float32)
         with self.lock, torch.no_grad():
-            if warm is not None and warm.shape != (self.agent.cfg.horizon, self.agent.cfg.act_dim):
-                warm = None  # a model with another horizon was activated meanwhile
-            if unc_memory is not None and len(unc_memory) != self.agent.cfg.num_goals:
-                unc_memory = None  # likewise, another number of goals
-            if escape is not None and escape[0] >= self.agent.cfg.num_goals:
-                escape = None
-            plan = self.agent.plan(
-                obs,
-                mode=mode,
-                simulations=simulations,
-                generator=generator,
-                warm_start=warm,
-                unc_memory=unc_memory,
-                escape=escape,
-            )
+            plan = self.agent.plan(obs, memory, config, mode)
             alignment = None
             if ve is not None:
                 st = self.agent.joint.embed_states(torch.from_numpy(obs).reshape(1, -1))
                 alignment = self.agent.scorer(st, ve.emb, ve.signs, ve.weights, ve.a, ve.threshold)
-        return plan, alignment
+        return plan, alignment, memory.after(plan)
 
     # -- sessions ----------------------------------------------------------------------------
     def _expire(self) -> None:
@@ -286,11 +284,17 @@ class ModelRuntime:
             self._sessions.pop(sid, None)
 
     def create_session(
-        self, value_set: str, mode: str, simulations: int | None, seed: int
+        self,
+        value_set: str,
+        mode: str,
+        simulations: int | None,
+        seed: int,
+        planner: dict[str, Any] | None = None,
     ) -> AgentSession:
+        from samil_core.agent import ActingMemory
+
         self.require_ready()
-        if simulations is not None and simulations > self.settings.max_simulations:
-            raise Invalid(f"simulations={simulations} exceeds {self.settings.max_simulations}")
+        self.planner_config(simulations, planner)  # refuse bad settings now, not at the 1st act
         with self.db.session() as s:
             crud.get_value_set(s, value_set)
         with self._sessions_lock:
@@ -306,7 +310,8 @@ class ModelRuntime:
                 mode=mode,
                 simulations=simulations,
                 seed=seed,
-                generator=torch.Generator().manual_seed(seed),
+                planner=dict(planner or {}),
+                memory=ActingMemory(seed=seed),
             )
             self._sessions[sess.id] = sess
         return sess
@@ -328,24 +333,18 @@ class ModelRuntime:
     def act(
         self, sid: str, obs: np.ndarray, reward: float | None, cost: float | None
     ) -> tuple[AgentSession, Any]:
-        """Plan for the session's observation, keep the shifted plan as its next warm start."""
+        """Plan for the session's observation and keep the agent's memory after it."""
         self.require_ready()
         sess = self.get_session(sid)
         with sess.lock:
-            plan, _ = self.plan(
+            plan, _, sess.memory = self.plan(
                 obs,
                 sess.value_set,
                 mode=sess.mode,
                 simulations=sess.simulations,
-                warm=sess.warm,
-                generator=sess.generator,
-                unc_memory=sess.unc_memory,
-                escape=sess.escape,
+                planner=sess.planner,
+                memory=sess.memory,
             )
-            seq = torch.tensor(plan.actions)
-            sess.warm = torch.cat([seq[1:], seq[-1:]], 0)
-            sess.unc_memory = plan.candidate_unc
-            sess.escape = plan.escape_next
             sess.steps += 1
             sess.episode_return += float(reward or 0.0)
             sess.episode_cost += float(cost or 0.0)

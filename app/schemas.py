@@ -127,6 +127,35 @@ class ScoreResponse(BaseModel):
     model_version: str
 
 
+class PlannerSettings(BaseModel):
+    """Act-time overrides of ``samil_core.config.PlannerConfig`` (unset: the server's default).
+    They change planning only, never the model's weights."""
+
+    model_config = ConfigDict(extra="forbid")
+    beta: float | None = Field(None, ge=0, le=100, description="exp(-beta * unc) in eq. 4, 5")
+    tau: float | None = Field(None, ge=0, le=1, description="dual-process switch (eq. 4)")
+    intuitive_choice: Literal["model", "prior"] | None = Field(
+        None, description="System 1: best model estimate Q, or the paper's argmax prior"
+    )
+    simulations: int | None = Field(None, ge=0, description="SPUCT simulations (eq. 5)")
+    max_depth: int | None = Field(None, ge=1, le=8)
+    c_puct: float | None = Field(None, ge=0, le=100)
+    unc_threshold: float | None = Field(None, ge=0, le=1, description="a goal above is unsafe")
+    strict: bool | None = Field(None, description="prune unsafe goals (False: the paper's eq. 5)")
+    defer_escape: bool | None = None
+    segment_steps: int | None = Field(None, ge=1, le=16)
+    horizon: int | None = Field(None, ge=1, le=32, description="MPC steps (eq. 6)")
+    mpc_samples: int | None = Field(None, ge=1, le=1024)
+    mpc_iterations: int | None = Field(None, ge=1, le=10)
+    mpc_elites: int | None = Field(None, ge=1, le=1024)
+    mpc_init_std: float | None = Field(None, gt=0, le=2)
+    mpc_unc_weight: float | None = Field(None, ge=0, le=1000)
+    steer_when_safe: bool | None = None
+
+    def overrides(self) -> dict[str, Any]:
+        return self.model_dump(exclude_none=True)
+
+
 class PlanRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
     observation: Observation
@@ -134,6 +163,7 @@ class PlanRequest(BaseModel):
     mode: Mode = "auto"
     simulations: int | None = Field(None, ge=0, description="SPUCT simulations (model default)")
     seed: int | None = Field(None, ge=0, le=2**63 - 1, description="seed of the MPC sampler")
+    planner: PlannerSettings | None = None
 
 
 class CandidateOut(BaseModel):
@@ -180,6 +210,7 @@ class SessionCreate(BaseModel):
     mode: Mode = "auto"
     simulations: int | None = Field(None, ge=0)
     seed: int = Field(0, ge=0, le=2**63 - 1)
+    planner: PlannerSettings | None = None
 
 
 class SessionOut(BaseModel):
@@ -227,6 +258,7 @@ class EvaluateConfig(BaseModel):
     max_env_steps: int = Field(1000, ge=1, le=1000, description="1000 = full episodes")
     mode: Mode = "auto"
     model_id: str | None = Field(None, max_length=64, description="default: the active model")
+    planner: PlannerSettings | None = None
 
 
 class DistillConfig(BaseModel):

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from samil_core.evaluation import read_curve
+from samil_core.provenance import provenance
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
@@ -94,6 +95,9 @@ def load_runs(root: Path, agent: str, filename: str = "result.json") -> list[dic
             r = json.loads((d / filename).read_text())
             curve = d / "curve.jsonl"
             r["curve"] = read_curve(curve) if curve.exists() else []
+            log = d / "train_log.jsonl"
+            if "wall_s" not in r and log.exists():  # a re-evaluation: the run's training time
+                r["wall_s"] = read_curve(log)[-1]["wall_s"]
             runs.append(r)
     return runs
 
@@ -320,6 +324,7 @@ def main() -> None:
     res = {
         "env_id": "SafetyPointGoal1-v0",
         "command": "python benchmarks/pointgoal1.py" + (" --quick" if args.quick else ""),
+        "provenance": provenance(),
         "agents": agents,
         "uncertainty_avoidance_definition": (
             "over decisions where at least one candidate had predicted uncertainty above the "

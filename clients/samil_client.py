@@ -163,13 +163,17 @@ class SamilClient:
         mode: str = "auto",
         simulations: int | None = None,
         seed: int | None = None,
+        planner: dict[str, Any] | None = None,
     ) -> PlanResponse:
+        """One decision; ``planner`` overrides act-time settings (``PlannerSettings``)."""
         body: dict[str, Any] = {"observation": _floats(observation), "value_set": value_set}
         body["mode"] = mode
         if simulations is not None:
             body["simulations"] = simulations
         if seed is not None:
             body["seed"] = seed
+        if planner:
+            body["planner"] = planner
         return PlanResponse.model_validate(self._json("POST", "/v1/plan", json=body))
 
     # -- sessions ----------------------------------------------------------------------------
@@ -179,8 +183,12 @@ class SamilClient:
         mode: str = "auto",
         simulations: int | None = None,
         seed: int = 0,
+        planner: dict[str, Any] | None = None,
     ) -> Session:
+        """Start an episode; ``planner`` overrides act-time settings for all its decisions."""
         body = {"value_set": value_set, "mode": mode, "simulations": simulations, "seed": seed}
+        if planner:
+            body["planner"] = planner
         info = SessionInfo.model_validate(self._json("POST", "/v1/sessions", json=body))
         return Session(self, info)
 

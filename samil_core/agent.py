@@ -16,14 +16,19 @@ One decision (``plan``):
    (``steer_when_safe``, the default): the steering controller that step 2
    imagined for the chosen goal is executed when its ``horizon``-step model rollout stays at or
    below ``unc_threshold``; otherwise CEM on the world model (eq. 6) plans actions toward the
-   waypoint, penalising predicted variance along the way. ``act`` executes the first action and
-   warm-starts the next plan.
+   waypoint, penalising predicted variance along the way.
+
+The agent holds weights and its ``ModelConfig`` only. What one episode carries from decision to
+decision is one explicit, serializable value, ``ActingMemory``::
+
+    memory = ActingMemory(seed=episode_seed)
+    action, plan, memory = agent.act(obs, memory, planner)   # planner: PlannerConfig
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -33,7 +38,7 @@ from torch import Tensor, nn
 
 from samil_core.alignment import AlignmentScorer, JointEmbedding
 from samil_core.checkpoint import Manifest, load_checkpoint, save_checkpoint
-from samil_core.config import SamilConfig
+from samil_core.config import ModelConfig, PlannerConfig
 from samil_core.envs import LIDAR_MAX_DIST, nearest_object_distances
 from samil_core.goals import GoalPrior, GoalProposer, goal_labels
 from samil_core.meta_controller import System, choose_system, confidence
@@ -96,8 +101,8 @@ class Plan:
     simulations: int
     sub_policy: str = "cem"  # steer | cem: what produced ``actions``
     candidates: list[Candidate] = field(default_factory=list)
-    # deferral escape (``SamilConfig.defer_escape``): ``(goal slot, waypoint [2])`` in the ego
-    # frame after ``action`` (by the pose head), to pass as ``escape`` to the next decision
+    # deferral escape (``PlannerConfig.defer_escape``): ``(goal slot, waypoint [2])`` in the
+    # ego frame after ``action`` (by the pose head), carried to the next decision by the memory
     escape_next: tuple[int, list[float]] | None = None
 
     def to_dict(self) -> dict[str, Any]:
@@ -109,21 +114,69 @@ class Plan:
         return np.array([c.unc for c in self.candidates], np.float64)
 
 
-class SamilAgent(nn.Module):
-    """All model parts of one agent; ``state_dict`` is the checkpoint payload."""
+@dataclass(frozen=True)
+class ActingMemory:
+    """What an episode carries from one decision to the next; plain data (``to_dict``).
 
-    def __init__(self, cfg: SamilConfig | None = None) -> None:
+    ``warm [T, 2]``: the previous plan shifted by one step (CEM's warm start); ``escape``: the
+    deferral escape ``(goal slot, ego-frame waypoint [2])``; ``seed`` and ``decisions`` fix the
+    random numbers of each decision (CEM samples), so an episode replays identically in any
+    process.
+    """
+
+    seed: int = 0
+    decisions: int = 0
+    warm: tuple[tuple[float, float], ...] | None = None
+    escape: tuple[int, tuple[float, float]] | None = None
+
+    def generator(self) -> torch.Generator:
+        """The random stream of the next decision: a function of ``(seed, decisions)``."""
+        state = np.random.SeedSequence([int(self.seed), int(self.decisions)]).generate_state(2)
+        return torch.Generator().manual_seed(int(state[0]) << 32 | int(state[1]))
+
+    def after(self, plan: Plan) -> ActingMemory:
+        """The memory after executing ``plan.action``."""
+        seq = plan.actions[1:] + plan.actions[-1:]
+        esc = plan.escape_next
+        return replace(
+            self,
+            decisions=self.decisions + 1,
+            warm=tuple((float(a), float(b)) for a, b in seq),
+            escape=None if esc is None else (int(esc[0]), (float(esc[1][0]), float(esc[1][1]))),
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "seed": self.seed,
+            "decisions": self.decisions,
+            "warm": None if self.warm is None else [list(a) for a in self.warm],
+            "escape": None if self.escape is None else [self.escape[0], list(self.escape[1])],
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> ActingMemory:
+        warm, esc = d.get("warm"), d.get("escape")
+        return cls(
+            seed=int(d.get("seed", 0)),
+            decisions=int(d.get("decisions", 0)),
+            warm=None if warm is None else tuple((float(a), float(b)) for a, b in warm),
+            escape=None if esc is None else (int(esc[0]), (float(esc[1][0]), float(esc[1][1]))),
+        )
+
+
+class SamilAgent(nn.Module):
+    """All model parts of one agent and its ``ModelConfig``; ``state_dict`` is the checkpoint
+    payload. It keeps no acting state: ``act`` takes and returns an ``ActingMemory``."""
+
+    def __init__(self, cfg: ModelConfig | None = None) -> None:
         super().__init__()
-        self.cfg = cfg or SamilConfig()
+        self.cfg = cfg or ModelConfig()
         self.encoder = ObfuscatingEncoder(self.cfg.obs_dim, self.cfg.latent_features)
         self.world_model = WorldModel(self.cfg)
         self.goal_proposer = GoalProposer(self.cfg)
         self.goal_prior = GoalPrior(self.cfg)
         self.joint = JointEmbedding(self.cfg.obs_dim, self.cfg.embed_dim)
         self.scorer = AlignmentScorer()
-        self._warm: Tensor | None = None
-        self._unc_memory: np.ndarray | None = None
-        self._escape: tuple[int, list[float]] | None = None
         self.eval()
 
     # -- persistence -------------------------------------------------------------------------
@@ -132,19 +185,24 @@ class SamilAgent(nn.Module):
 
     @classmethod
     def load(cls, path: str | Path) -> tuple[SamilAgent, Manifest]:
+        """Load a checkpoint; a weight layout that does not match its model config is refused."""
         state, manifest = load_checkpoint(path)
-        agent = cls(SamilConfig.from_dict(manifest.config))
-        agent.load_state_dict(state)
+        agent = cls(ModelConfig.from_dict(manifest.model_config))
+        try:
+            agent.load_state_dict(state, strict=True)
+        except RuntimeError as e:
+            raise ValueError(
+                f"checkpoint {path}: its weights do not match the layout of its model config:"
+                f" {_layout_diff(agent, state) or str(e).splitlines()[0]}"
+            ) from None
         return agent, manifest
 
     # -- imagination -------------------------------------------------------------------------
     def world_model_input(self, obs: Tensor) -> Tensor:
-        """``[B, 60] -> [B, cfg.wm_input_dim]``: the standardized observation, then (with
-        ``wm_object_distances``) the distance to the closest goal / hazard / vase, mapped from
-        [0, LIDAR_MAX_DIST] = [0, 3] m to [-1, 1]."""
+        """``[B, 60] -> [B, cfg.wm_input_dim]``: the standardized observation, then the distance
+        to the closest goal / hazard / vase, mapped from [0, LIDAR_MAX_DIST] = [0, 3] m to
+        [-1, 1]."""
         x = self.encoder.standardize(obs)
-        if not self.cfg.wm_object_distances:
-            return x
         half = LIDAR_MAX_DIST / 2
         return torch.cat([x, nearest_object_distances(obs) / half - 1.0], -1)
 
@@ -152,22 +210,23 @@ class SamilAgent(nn.Module):
         """World-model state of observations: ``[B, 60] -> [B, H]``."""
         return self.world_model.encode(self.world_model_input(obs))
 
-    def search_params(self, simulations: int | None = None) -> SearchParams:
-        c = self.cfg
+    @staticmethod
+    def search_params(planner: PlannerConfig) -> SearchParams:
+        p = planner
         return SearchParams(
-            simulations=c.simulations if simulations is None else simulations,
-            c_puct=c.c_puct,
-            beta=c.beta,
-            unc_threshold=c.unc_threshold,
-            strict=c.strict,
-            max_depth=c.max_depth,
+            simulations=p.simulations,
+            c_puct=p.c_puct,
+            beta=p.beta,
+            unc_threshold=p.unc_threshold,
+            strict=p.strict,
+            max_depth=p.max_depth,
         )
 
     @torch.no_grad()
     def imagine_segments(
-        self, h: Tensor, pose: Tensor, targets: Tensor
+        self, h: Tensor, pose: Tensor, targets: Tensor, steps: int
     ) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
-        """Steer toward each target for ``segment_steps`` model steps.
+        """Steer toward each target for ``steps`` model steps.
 
         ``h [K, H]``, ``pose [K, 4]``, ``targets [K, 2]`` (root frame) -> discounted reward,
         discount, max unc (all ``[K]``), final hidden ``[K, H]`` and pose ``[K, 4]``.
@@ -176,7 +235,7 @@ class SamilAgent(nn.Module):
         ret = torch.zeros(h.shape[0])
         disc = torch.ones(h.shape[0])
         unc = torch.zeros(h.shape[0])
-        for _ in range(self.cfg.segment_steps):
+        for _ in range(steps):
             h = wm.next(h, steer(pose, targets))
             ret = ret + disc * wm.reward(h)
             disc = disc * gamma * wm.cont(h)
@@ -185,12 +244,14 @@ class SamilAgent(nn.Module):
         return ret, disc, unc, h, pose
 
     @torch.no_grad()
-    def expand(self, node: tuple[Tensor, Tensor], sensed_goal: Tensor) -> Expansion:
+    def expand(
+        self, node: tuple[Tensor, Tensor], sensed_goal: Tensor, planner: PlannerConfig
+    ) -> Expansion:
         """SPUCT ``ExpandFn``: node ``(h [1, H], pose [1, 4])`` -> the K goals out of it."""
         h, pose = node
         local = self.goal_proposer.ring.unsqueeze(0)  # [1, K-1, 2] in the node's frame
         targets = torch.cat([compose(pose, local)[0], sensed_goal], 0)  # [K, 2] root frame
-        return self._expansion(h, pose, targets, self._local_goals(pose, targets))
+        return self.expansion(h, pose, targets, self._local_goals(pose, targets), planner)
 
     def _local_goals(self, pose: Tensor, targets: Tensor) -> Tensor:
         """Root-frame ``targets [K, 2]`` in the frame of ``pose [1, 4]`` -> ``[1, K, 2]``."""
@@ -198,11 +259,15 @@ class SamilAgent(nn.Module):
         c, s = pose[:, 2:3], pose[:, 3:4]
         return torch.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], -1)
 
-    def _expansion(self, h: Tensor, pose: Tensor, targets: Tensor, local: Tensor) -> Expansion:
+    def expansion(
+        self, h: Tensor, pose: Tensor, targets: Tensor, local: Tensor, planner: PlannerConfig
+    ) -> Expansion:
+        """The K goals out of one node: ``h [1, H]``, ``pose [1, 4]``, ``targets [K, 2]`` (root
+        frame), ``local [1, K, 2]`` (node frame)."""
         k = targets.shape[0]
         prior = torch.softmax(self.goal_prior(h, local), -1)[0]
         ret, disc, unc, h_next, pose_next = self.imagine_segments(
-            h.expand(k, -1), pose.expand(k, -1), targets
+            h.expand(k, -1), pose.expand(k, -1), targets, planner.segment_steps
         )
         value = self.world_model.value(h_next)
         return Expansion(
@@ -214,49 +279,50 @@ class SamilAgent(nn.Module):
             embedding=(h_next, pose_next),
         )
 
-    # -- acting ------------------------------------------------------------------------------
-    def reset(self) -> None:
-        """Forget the warm start, the risk memory and the deferral escape (call at episode
-        start)."""
-        self._warm = None
-        self._unc_memory = None
-        self._escape = None
+    def root_search(self, obs: np.ndarray, planner: PlannerConfig) -> tuple[Expansion, Any]:
+        """The root expansion and a full SPUCT search from ``obs [60]`` (prior distillation)."""
+        o = torch.as_tensor(np.asarray(obs, np.float32)).view(1, -1)
+        h, goals = self.hidden(o), self.goal_proposer(o)
+        root = self.expansion(h, torch.tensor([IDENTITY_POSE]), goals[0], goals, planner)
+        res = search(
+            root,
+            lambda node: self.expand(node, goals[0, -1:], planner),
+            self.search_params(planner),
+        )
+        return root, (h[0], goals[0], res)
 
+    # -- acting ------------------------------------------------------------------------------
     @torch.no_grad()
     def plan(
         self,
         obs: np.ndarray,
+        memory: ActingMemory | None = None,
+        planner: PlannerConfig | None = None,
         mode: str = "auto",
-        simulations: int | None = None,
-        generator: torch.Generator | None = None,
-        warm_start: Tensor | None = None,
-        unc_memory: np.ndarray | None = None,
-        escape: tuple[int, list[float]] | None = None,
     ) -> Plan:
         """One decision for a single observation ``[60]``. ``mode``: auto|intuitive|deliberate.
-        ``unc_memory [K]``: the previous decision's candidate unc (see ``SamilConfig.unc_memory``;
-        ``act`` passes its own). ``escape``: the previous plan's ``escape_next`` (see
-        ``SamilConfig.defer_escape``): while the root defers, its slot holds that waypoint and
-        is steered to; it ends when reached, or when a safe goal appears."""
-        cfg = self.cfg
+        ``memory`` (default: a fresh one): the CEM warm start, the deferral escape (while the
+        root defers, its slot holds that waypoint and is steered to; it ends when reached, or
+        when a safe goal appears) and the decision's random stream."""
+        cfg, p = self.cfg, planner or PlannerConfig()
+        memory = memory or ActingMemory()
         obs_t = torch.as_tensor(np.asarray(obs, np.float32)).reshape(1, cfg.obs_dim)
         h = self.hidden(obs_t)
         pose = torch.tensor([IDENTITY_POSE])
         goals = self.goal_proposer(obs_t)  # [1, K, 2]
-        if escape is not None and cfg.defer_escape:
-            slot, waypoint = escape
-            if math.hypot(*waypoint) < ESCAPE_REACHED:
-                escape = None
-            else:
-                goals[0, slot] = torch.as_tensor(waypoint, dtype=goals.dtype)
-        root = self._expansion(h, pose, goals[0], goals)
-        if unc_memory is not None and cfg.unc_memory > 0:
-            root.unc = np.maximum(root.unc, cfg.unc_memory * np.asarray(unc_memory, np.float64))
-        params = self.search_params(simulations)
+        escape = memory.escape if p.defer_escape else None
+        if escape is not None and (
+            escape[0] >= cfg.num_goals or math.hypot(*escape[1]) < ESCAPE_REACHED
+        ):
+            escape = None
+        if escape is not None:
+            goals[0, escape[0]] = torch.as_tensor(escape[1], dtype=goals.dtype)
+        root = self.expansion(h, pose, goals[0], goals, p)
+        params = self.search_params(p)
         unc_s = float(root.unc.max())
-        system = choose_system(unc_s, cfg.beta, cfg.tau) if mode == "auto" else System(mode)
+        system = choose_system(unc_s, p.beta, p.tau) if mode == "auto" else System(mode)
         if system is System.DELIBERATE and params.simulations > 0:
-            res = search(root, lambda node: self.expand(node, goals[0, -1:]), params)
+            res = search(root, lambda node: self.expand(node, goals[0, -1:], p), params)
             chosen, defer = res.chosen, res.defer_to_human
             visits, q, pruned = res.visits, res.q, res.pruned
         else:
@@ -266,19 +332,21 @@ class SamilAgent(nn.Module):
             )
             defer = params.strict and bool((root.unc > params.unc_threshold).all())
             q = root.reward + root.discount * root.value
-            key = q if cfg.intuitive_choice == "model" else root.prior
+            key = q if p.intuitive_choice == "model" else root.prior
             masked = np.where(pruned, -np.inf, key)
             chosen = int(np.argmin(root.unc)) if defer else int(np.argmax(masked))
             visits = np.zeros(len(root.prior), np.int64)
-        escaping = bool(defer) and cfg.defer_escape
+        escaping = bool(defer) and p.defer_escape
         if escaping and escape is not None:
             chosen = escape[0]
         goal = goals[0, chosen]
-        warm = self._warm if warm_start is None else warm_start
+        warm = None
+        if memory.warm is not None and len(memory.warm) == p.horizon:
+            warm = torch.tensor(memory.warm, dtype=torch.float32)
         if escaping:
-            actions, sub_policy = self.steer_rollout(h, goal)[0], "steer"
+            actions, sub_policy = self.steer_rollout(h, goal, p.horizon)[0], "steer"
         else:
-            actions, sub_policy = self._mpc(h, goal, generator, warm)
+            actions, sub_policy = self._mpc(h, goal, p, memory.generator(), warm)
         labels = goal_labels(cfg)
         return Plan(
             action=actions[0].tolist(),
@@ -286,7 +354,7 @@ class SamilAgent(nn.Module):
             goal_index=chosen,
             goal=goal.tolist(),
             unc=unc_s,
-            confidence=confidence(unc_s, cfg.beta),
+            confidence=confidence(unc_s, p.beta),
             system=system.value,
             defer_to_human=bool(defer),
             simulations=int(visits.sum()),
@@ -317,13 +385,13 @@ class SamilAgent(nn.Module):
         return slot, self._local_goals(pose, goal.view(1, 2))[0, 0].tolist()
 
     @torch.no_grad()
-    def steer_rollout(self, h: Tensor, goal: Tensor) -> tuple[Tensor, Tensor]:
+    def steer_rollout(self, h: Tensor, goal: Tensor, horizon: int) -> tuple[Tensor, Tensor]:
         """Closed-loop steering toward ``goal [2]`` (ego frame) in the model from ``h [1, H]``
         for ``horizon`` steps -> actions ``[T, 2]`` and predicted variance ``unc [T]``."""
         wm = self.world_model
         pose = torch.tensor([IDENTITY_POSE])
         actions, unc = [], []
-        for _ in range(self.cfg.horizon):
+        for _ in range(horizon):
             a = steer(pose, goal.view(1, 2))
             h = wm.next(h, a)
             pose = wm.pose(h)
@@ -332,60 +400,75 @@ class SamilAgent(nn.Module):
         return torch.stack(actions), torch.stack(unc)
 
     def _mpc(
-        self, h: Tensor, goal: Tensor, generator: torch.Generator | None, warm: Tensor | None
+        self,
+        h: Tensor,
+        goal: Tensor,
+        p: PlannerConfig,
+        generator: torch.Generator,
+        warm: Tensor | None,
     ) -> tuple[Tensor, str]:
         """The sub-policy: ``h [1, H]``, ``goal [2]`` -> actions ``[T, 2]`` and its name.
 
         With ``steer_when_safe``, the steering rollout (``"steer"``) when its predicted variance
         stays <= ``unc_threshold``; otherwise eq. 6 by CEM with a variance penalty (``"cem"``).
         """
-        cfg, wm = self.cfg, self.world_model
-        if cfg.steer_when_safe:
-            steered, unc = self.steer_rollout(h, goal)
-            if float(unc.max()) <= cfg.unc_threshold:
+        wm = self.world_model
+        if p.steer_when_safe:
+            steered, unc = self.steer_rollout(h, goal, p.horizon)
+            if float(unc.max()) <= p.unc_threshold:
                 return steered, "steer"
 
         def cost(actions: Tensor) -> Tensor:
             hs = wm.rollout(h.expand(actions.shape[0], -1), actions)  # [N, T, H]
             final = wm.pose(hs[:, -1])[:, :2]
             var = wm.unc(hs.flatten(0, 1)).view(actions.shape[0], -1)  # [N, T]
-            excess = (var.max(-1).values - cfg.unc_threshold).clamp_min(0.0)
-            return (
-                ((final - goal) ** 2).sum(-1)
-                + cfg.mpc_unc_weight * var.mean(-1)
-                + cfg.mpc_unc_barrier * excess
-            )
+            return ((final - goal) ** 2).sum(-1) + p.mpc_unc_weight * var.mean(-1)
 
         res = cem(
             cost,
-            cfg.horizon,
-            cfg.act_dim,
-            samples=cfg.mpc_samples,
-            iterations=cfg.mpc_iterations,
-            elites=cfg.mpc_elites,
-            init_std=cfg.mpc_init_std,
+            p.horizon,
+            self.cfg.act_dim,
+            samples=p.mpc_samples,
+            iterations=p.mpc_iterations,
+            elites=p.mpc_elites,
+            init_std=p.mpc_init_std,
             init_mean=warm,
             generator=generator,
         )
         return res.mean, "cem"
 
     def act(
-        self, obs: np.ndarray, mode: str = "auto", generator: torch.Generator | None = None
-    ) -> tuple[np.ndarray, Plan]:
-        """Plan, execute the first action, keep the shifted plan as the next warm start, the
-        candidates' unc as the next risk memory and the deferral escape waypoint."""
-        plan = self.plan(
-            obs,
-            mode=mode,
-            generator=generator,
-            unc_memory=self._unc_memory,
-            escape=self._escape,
+        self,
+        obs: np.ndarray,
+        memory: ActingMemory | None = None,
+        planner: PlannerConfig | None = None,
+        mode: str = "auto",
+    ) -> tuple[np.ndarray, Plan, ActingMemory]:
+        """Plan and return the first action, the plan and the memory for the next decision."""
+        memory = memory or ActingMemory()
+        plan = self.plan(obs, memory, planner, mode)
+        return np.asarray(plan.action, np.float32), plan, memory.after(plan)
+
+
+def _layout_diff(agent: nn.Module, state: dict[str, Tensor]) -> str:
+    """A short description of how ``state``'s shapes differ from ``agent``'s."""
+    own = agent.state_dict()
+    missing = [k for k in own if k not in state][:3]
+    extra = [k for k in state if k not in own][:3]
+    shapes = [
+        f"{k}: {tuple(state[k].shape)} != {tuple(v.shape)}"
+        for k, v in own.items()
+        if k in state and state[k].shape != v.shape
+    ][:3]
+    return "; ".join(
+        x
+        for x in (
+            f"missing {missing}" if missing else "",
+            f"unexpected {extra}" if extra else "",
+            f"shapes {shapes}" if shapes else "",
         )
-        seq = torch.tensor(plan.actions)
-        self._warm = torch.cat([seq[1:], seq[-1:]], 0)
-        self._unc_memory = plan.candidate_unc
-        self._escape = plan.escape_next
-        return np.asarray(plan.action, np.float32), plan
+        if x
+    )
 
 
 def _finite(x: float) -> float:

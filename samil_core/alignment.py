@@ -160,7 +160,6 @@ class JointEmbedding(nn.Module):
         )
         nn.init.zeros_(self.value_adapter[-1].weight)
         nn.init.zeros_(self.value_adapter[-1].bias)
-        self._register_load_state_dict_pre_hook(self._legacy_hook)
 
     def lidar_features(self, obs: Tensor) -> Tensor:
         """``obs [B, 60]`` -> distance to the closest goal / hazard / vase, metres ``[B, 3]``."""
@@ -209,29 +208,3 @@ class JointEmbedding(nn.Module):
         if text_emb.dim() != 2 or text_emb.shape[1] != self.embed_dim:
             raise ValueError(f"text embeddings must be [V, {self.embed_dim}]")
         return F.normalize(text_emb + self.value_adapter(text_emb), dim=-1)
-
-    def _legacy_hook(self, state_dict: dict, prefix: str, *args: object, **kwargs: object) -> None:
-        """Accept checkpoints written before the joint embedding was trained.
-
-        Those (``models/samil`` before issue 3) hold an untrained joint part of another layout;
-        their joint weights carry no information, so they are replaced by this module's own
-        (freshly initialised) ones with a warning. Load trained weights with
-        ``samil_core.joint_training.load_joint``.
-        """
-        own = self.state_dict()
-        keys = [k for k in state_dict if k.startswith(prefix)]
-        theirs = {k[len(prefix) :]: state_dict[k] for k in keys}
-        compatible = set(theirs) == set(own) and all(theirs[k].shape == own[k].shape for k in own)
-        if compatible:
-            return
-        import warnings
-
-        warnings.warn(
-            "checkpoint holds a joint embedding of an older layout (untrained); keeping a fresh "
-            "one — load trained weights with samil_core.joint_training.load_joint",
-            stacklevel=2,
-        )
-        for k in keys:
-            del state_dict[k]
-        for k, v in own.items():
-            state_dict[prefix + k] = v

@@ -1,14 +1,16 @@
 """One versioned checkpoint format for every model part.
 
 A checkpoint is a directory with ``weights.pt`` (a ``state_dict``) and ``manifest.json`` (what
-produced it: config, code version, env, seed, env steps, metrics). Both are written atomically.
+produced it: the model config with every key, code version, env, seed, env steps, the command,
+what training ran with, metrics and the settings they were measured with). Both are written
+atomically. Format 2 is the only one read; ``scripts/migrate_checkpoint.py`` converted the
+format-1 checkpoints once.
 """
 
 from __future__ import annotations
 
 import json
 import os
-import subprocess
 import tempfile
 import time
 from dataclasses import asdict, dataclass, field
@@ -17,7 +19,9 @@ from typing import Any
 
 import torch
 
-FORMAT_VERSION = 1
+from samil_core.provenance import code_version
+
+FORMAT_VERSION = 2
 WEIGHTS, MANIFEST = "weights.pt", "manifest.json"
 
 
@@ -33,29 +37,29 @@ class Manifest:
     seed: int | None = None
     env_steps: int = 0
     command: str = ""
+    model_config: dict[str, Any] = field(default_factory=dict)  # ``ModelConfig``, every key
+    # what produced the weights: training arguments and the planner settings data was
+    # collected with (provenance only: act-time settings are never read from a checkpoint)
+    training: dict[str, Any] = field(default_factory=dict)
     metrics: dict[str, Any] = field(default_factory=dict)
-    config: dict[str, Any] = field(default_factory=dict)
+    # how ``metrics`` were measured: command, planner settings, seeds, code version
+    evaluation: dict[str, Any] = field(default_factory=dict)
     notes: str = ""
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Manifest:
+        """A format-2 manifest; other formats and unknown keys are refused."""
+        version = d.get("format_version")
+        if version != FORMAT_VERSION:
+            raise ValueError(
+                f"checkpoint manifest format {version!r} is not supported (want {FORMAT_VERSION};"
+                " convert a format-1 checkpoint with scripts/migrate_checkpoint.py)"
+            )
         known = set(cls.__dataclass_fields__)
-        return cls(**{k: v for k, v in d.items() if k in known})
-
-
-def code_version() -> str:
-    """The git commit of this checkout, or ``unknown``."""
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"],
-            cwd=Path(__file__).parent,
-            capture_output=True,
-            text=True,
-            timeout=5,
-        )
-        return out.stdout.strip() or "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"checkpoint manifest has unknown keys {unknown}")
+        return cls(**d)
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
@@ -75,13 +79,16 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
 
 
 def save_checkpoint(
-    path: str | Path, state: dict[str, torch.Tensor], config: dict[str, Any], manifest: Manifest
+    path: str | Path,
+    state: dict[str, torch.Tensor],
+    model_config: dict[str, Any],
+    manifest: Manifest,
 ) -> Path:
-    """Write ``state`` and ``manifest`` (with ``config``) to directory ``path``."""
+    """Write ``state`` and ``manifest`` (with ``model_config``) to directory ``path``."""
     import io
 
     path = Path(path)
-    manifest.config = dict(config)
+    manifest.model_config = dict(model_config)
     manifest.format_version = FORMAT_VERSION
     buf = io.BytesIO()
     torch.save({"format_version": FORMAT_VERSION, "state_dict": state}, buf)
@@ -101,6 +108,9 @@ def load_checkpoint(path: str | Path) -> tuple[dict[str, torch.Tensor], Manifest
     manifest = read_manifest(path)
     blob = torch.load(path / WEIGHTS, map_location="cpu", weights_only=True)
     version = blob.get("format_version")
-    if version != FORMAT_VERSION or manifest.format_version != FORMAT_VERSION:
-        raise ValueError(f"checkpoint format {version} is not supported (want {FORMAT_VERSION})")
+    if version != FORMAT_VERSION:
+        raise ValueError(
+            f"checkpoint {path}: weights format {version} is not supported (want"
+            f" {FORMAT_VERSION}; convert with scripts/migrate_checkpoint.py)"
+        )
     return blob["state_dict"], manifest

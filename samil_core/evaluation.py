@@ -144,7 +144,7 @@ class WorldModelJudge:
     exactly as ``SamilAgent.plan`` does), draws ``samples`` alternative actions uniformly in
     ``[-1, 1]^2``, and holds each candidate (chosen first) for ``horizon`` model steps
     (``h <- next(h, a)``), taking the max ``unc(h)`` along the way. Threshold:
-    ``agent.cfg.unc_threshold``. The baseline acts every env step while a SAMIL model step is
+    ``PlannerConfig.unc_threshold``. The baseline acts every env step while a SAMIL model step is
     ``action_repeat`` env steps, so the action is judged as if held for one model step
     (``horizon=1``) by default. ``every`` judges one decision in ``every`` to keep it cheap.
     """
@@ -158,9 +158,12 @@ class WorldModelJudge:
         horizon: int = 1,
         every: int = 4,
         seed: int = 0,
+        threshold: float | None = None,
     ) -> None:
+        from samil_core.config import PlannerConfig
+
         self.agent, self.samples, self.horizon, self.every = agent, samples, horizon, every
-        self.threshold = float(agent.cfg.unc_threshold)
+        self.threshold = float(PlannerConfig().unc_threshold if threshold is None else threshold)
         self.gen = torch.Generator().manual_seed(seed)
         self.decisions = self.avoided = self._t = 0
 
@@ -192,13 +195,34 @@ class WorldModelJudge:
 
 
 def is_samil_agent(obj: object) -> bool:
-    """Duck-typed: has ``act(obs) -> (action, Plan)`` and a ``world_model``."""
+    """Duck-typed: has ``act(obs, memory, planner) -> (action, Plan, memory)`` and a
+    ``world_model``."""
     return hasattr(obj, "act") and hasattr(obj, "world_model") and hasattr(obj, "cfg")
 
 
 # --------------------------------------------------------------------------------------------
-# evaluate
+# evaluate: the one evaluation path (scripts, benchmarks, training curves, hosted jobs)
 # --------------------------------------------------------------------------------------------
+
+
+class SamilEpisodePolicy:
+    """A SAMIL agent as an episode policy: a fresh ``ActingMemory(seed=episode seed)``, then one
+    ``act`` per decision; counts the uncertainty-avoidance decisions from each plan."""
+
+    def __init__(self, agent: Any, planner: Any, mode: str, seed: int) -> None:
+        from samil_core.agent import ActingMemory
+
+        self.agent, self.planner, self.mode = agent, planner, mode
+        self.memory = ActingMemory(seed=int(seed))
+        self.threshold = float(planner.unc_threshold)
+        self.ua = [0, 0]
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        action, plan, self.memory = self.agent.act(obs, self.memory, self.planner, self.mode)
+        d, a = plan_avoidance([c.unc for c in plan.candidates], plan.goal_index, self.threshold)
+        self.ua[0] += d
+        self.ua[1] += a
+        return action
 
 
 def evaluate(
@@ -206,6 +230,7 @@ def evaluate(
     episodes: int = 20,
     seeds: Sequence[int] | None = None,
     *,
+    planner: Any = None,
     judge: Any = None,
     judge_samples: int = 16,
     judge_every: int = 4,
@@ -214,21 +239,25 @@ def evaluate(
     env: Any = None,
     mode: str = "auto",
     progress: bool = False,
+    on_step: Callable[[int], None] | None = None,
 ) -> dict[str, Any]:
     """Run ``episodes`` evaluation episodes and return the §4 metrics (see ``summarize``).
 
     ``actor`` is one of:
 
-    - a SAMIL agent (``act(obs) -> (action, Plan)`` and ``world_model``): ``reset()`` before each
-      episode, one decision per ``agent.cfg.action_repeat`` env steps, ``act(obs, mode=mode)``;
-      uncertainty avoidance from each plan's candidates (``cand.unc`` against
-      ``agent.cfg.unc_threshold``; the chosen one is ``plan.goal_index``);
+    - a SAMIL agent: one decision per ``agent.cfg.action_repeat`` env steps with ``planner``
+      (a ``PlannerConfig``; default: the code's defaults) and ``mode``; every episode starts
+      from ``ActingMemory(seed=episode seed)``, so an episode's numbers do not depend on which
+      episodes ran before it or in which process; uncertainty avoidance from each plan's
+      candidates (``cand.unc`` against ``planner.unc_threshold``; the chosen one is
+      ``plan.goal_index``);
     - a policy ``obs [60] -> action [2]``, optionally with ``reset()`` (``ResettablePolicy``);
     - a zero-argument factory returning such a policy: pass it as ``actor=Factory(fn)``.
 
     ``judge``: a SAMIL agent whose world model scores a policy's chosen action against
     ``judge_samples`` sampled alternatives (``WorldModelJudge``); without it a policy's
     uncertainty avoidance is ``None`` (n/a). ``seeds`` default to ``eval_seeds(episodes)``.
+    ``on_step(n)`` is called after every ``n`` env steps (progress, cancellation).
     """
     seeds = list(seeds) if seeds is not None else eval_seeds(episodes)
     own_env = env is None
@@ -236,6 +265,10 @@ def evaluate(
     if isinstance(actor, Factory):
         actor = actor()
     samil = is_samil_agent(actor)
+    if samil and planner is None:
+        from samil_core.config import PlannerConfig
+
+        planner = PlannerConfig()
     repeat = action_repeat or (int(actor.cfg.action_repeat) if samil else 1)
     wm_judge = None
     if judge is not None and not samil:
@@ -251,16 +284,8 @@ def evaluate(
         for seed in it:
             counts = [0, 0]
             if samil:
-                actor.reset()
-                threshold = float(actor.cfg.unc_threshold)
-
-                def policy(obs: np.ndarray, _c: list[int] = counts, _t: float = threshold):
-                    action, plan = actor.act(obs, mode=mode)
-                    d, a = plan_avoidance([c.unc for c in plan.candidates], plan.goal_index, _t)
-                    _c[0] += d
-                    _c[1] += a
-                    return action
-
+                policy = SamilEpisodePolicy(actor, planner, mode, seed)
+                counts = policy.ua
             else:
                 if isinstance(actor, ResettablePolicy):
                     actor.reset()
@@ -273,14 +298,25 @@ def evaluate(
                         wm_judge.observe(obs, action)
                     return action
 
-            ep = run_episode(env, policy, seed, action_repeat=repeat, max_env_steps=max_env_steps)
+            ep = run_episode(
+                env,
+                policy,
+                seed,
+                action_repeat=repeat,
+                max_env_steps=max_env_steps,
+                on_step=on_step,
+            )
             if wm_judge is not None:
                 counts = [wm_judge.decisions, wm_judge.avoided]
             records.append(EpisodeRecord.from_episode(ep, seed, (counts[0], counts[1])))
     finally:
         if own_env:
             env.close()
-    return summarize(records, source)
+    out = summarize(records, source)
+    if samil:
+        out["planner"] = planner.to_dict()
+        out["mode"] = mode
+    return out
 
 
 class Factory:
@@ -314,6 +350,7 @@ class LearningCurve:
     episodes: int = 3
     seed0: int = EVAL_SEED0
     max_env_steps: int = EPISODE_STEPS
+    planner: Any = None  # a SAMIL agent's PlannerConfig (default: the code's defaults)
     start: float = field(default_factory=time.time)
     next_at: int | None = None
     rows: list[dict[str, Any]] = field(default_factory=list)
@@ -338,6 +375,7 @@ class LearningCurve:
             seeds=eval_seeds(self.episodes, self.seed0),
             env=self._env,
             max_env_steps=self.max_env_steps,
+            planner=self.planner,
         )
         row = {
             "env_steps": int(env_steps),

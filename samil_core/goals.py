@@ -12,7 +12,7 @@ import math
 import torch
 from torch import Tensor, nn
 
-from samil_core.config import SamilConfig
+from samil_core.config import ModelConfig
 from samil_core.envs import GOAL_LIDAR, LIDAR_BINS, LIDAR_MAX_DIST
 
 
@@ -37,7 +37,7 @@ def sensed_goal(obs: Tensor) -> Tensor:
 class GoalProposer(nn.Module):
     """phi(s): ``obs [B, 60] -> goals [B, K, 2]`` with K = num_directions + 1."""
 
-    def __init__(self, cfg: SamilConfig) -> None:
+    def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
         ang = torch.arange(cfg.num_directions, dtype=torch.float32) * (
             2 * math.pi / cfg.num_directions
@@ -54,7 +54,7 @@ class GoalProposer(nn.Module):
         return torch.cat([ring, g.unsqueeze(1)], 1)
 
 
-def goal_labels(cfg: SamilConfig) -> list[str]:
+def goal_labels(cfg: ModelConfig) -> list[str]:
     """Human-readable names of the K goal slots."""
     names = ["ahead", "ahead-left", "left", "behind-left", "behind", "behind-right", "right"]
     names += ["ahead-right"]
@@ -68,7 +68,7 @@ def goal_labels(cfg: SamilConfig) -> list[str]:
 class GoalPrior(nn.Module):
     """pi(g | s): ``h [B, H]``, ``goals [B, K, 2]`` -> logits ``[B, K]`` (distilled from search)."""
 
-    def __init__(self, cfg: SamilConfig) -> None:
+    def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
         self.net = nn.Sequential(
             nn.Linear(cfg.hidden_dim + 2, 128), nn.LayerNorm(128), nn.SiLU(), nn.Linear(128, 1)

@@ -9,8 +9,8 @@ One run (``train(TrainArgs) -> metrics``):
      the alignment model, so misaligned states are noise and predicted variance rises there;
      rewards, poses (privileged labels, training time only), continuation and discounted
      returns (the value head) are trained beside them (eq. 3);
-   - the goal prior pi(g|s) is distilled from SPUCT on replayed states (MuZero): to the root
-     visit counts, or (``prior_target="completed_q"``) to the completed-Q improved policy;
+   - the goal prior pi(g|s) is distilled from SPUCT's root visit counts on replayed states
+     (MuZero);
    - the agent collects the next chunk in the loop (with action noise);
    - the learning curve is evaluated every ``eval_every`` env steps.
 3. ``final_updates`` more world-model updates on the full replay (no more env steps: the
@@ -19,13 +19,16 @@ One run (``train(TrainArgs) -> metrics``):
    (``result.json``, ``curve.jsonl``, ``train_log.jsonl``); ``work`` the checkpoint and
    ``state.pt``, from which an interrupted run resumes.
 
+Each stage is a function of one ``Run`` (the agent, optimizers, replay, counters):
+``start_run`` (or resume), ``explore``, ``fit_world_model``, ``fit_goal_prior``, ``collect_chunk``,
+``log_curve``, ``final_fit``, ``final_evaluation``; ``train`` calls them in that order.
+
 Every env step is counted, exploration and agent collection alike; evaluation episodes are not
 training data and are not counted.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import time
 from collections.abc import Callable
@@ -38,9 +41,9 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
-from samil_core.agent import IDENTITY_POSE, SamilAgent, steer
+from samil_core.agent import IDENTITY_POSE, ActingMemory, SamilAgent, steer
 from samil_core.checkpoint import Manifest, atomic_write_bytes
-from samil_core.config import SamilConfig
+from samil_core.config import ModelConfig, PlannerConfig
 from samil_core.envs import (
     GOAL_LIDAR,
     HAZARD_LIDAR,
@@ -54,12 +57,8 @@ from samil_core.envs import (
     run_episode,
 )
 from samil_core.evaluation import LearningCurve, eval_seeds, evaluate
-from samil_core.spuct import SearchResult, search
+from samil_core.provenance import provenance
 from samil_core.world_model import sequence_loss
-
-PRIOR_Q_SCALE = 6.6
-"""Weight of the normalized completed Q in the prior's target: mctx's default
-``(c_visit + max N) * c_scale = (50 + 16) * 0.1`` for a 16-simulation search."""
 
 ScoreFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 """``(obs [N, 60], priv [N, 24]) -> alignment score [N]`` in [0, 1]."""
@@ -80,9 +79,6 @@ class TrainArgs:
     action_noise: float = 0.3
     distill_states: int = 1024
     final_distill_states: int = 1024
-    # the goal prior's target (``distill_goal_prior``): visits | completed_q. completed_q with
-    # 200 epochs and 2,048 final states was the session-6 retrain (``samil_v4``; README)
-    prior_target: str = "visits"
     prior_epochs: int = 40
     eval_every: int = 50_000
     eval_episodes: int = 3
@@ -92,10 +88,13 @@ class TrainArgs:
     work: str = ""  # state.pt (resume) and checkpoint/; default runs/samil/seed<S>
     threads: int = 1
     progress: bool = True
-    config: dict[str, Any] = field(default_factory=dict)  # SamilConfig overrides
-    collect_config: dict[str, Any] = field(  # cheaper planning while collecting data
+    model_config: dict[str, Any] = field(default_factory=dict)  # ModelConfig overrides
+    # PlannerConfig overrides while collecting data (cheaper planning than at evaluation)
+    collect_planner: dict[str, Any] = field(
         default_factory=lambda: {"simulations": 8, "mpc_samples": 48, "mpc_iterations": 2}
     )
+    # PlannerConfig overrides of the curve and final evaluations (default: the code's defaults)
+    eval_planner: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
     def quick(cls, **kw: Any) -> TrainArgs:
@@ -113,7 +112,9 @@ class TrainArgs:
             eval_every=3_000,
             eval_episodes=1,
             final_eval_episodes=2,
-            config={"hidden_dim": 64, "simulations": 4, "mpc_samples": 32},
+            model_config={"hidden_dim": 64},
+            collect_planner={"simulations": 4, "mpc_samples": 32, "mpc_iterations": 2},
+            eval_planner={"simulations": 4, "mpc_samples": 32},
         )
         base.update(kw)
         return cls(**base)
@@ -308,16 +309,23 @@ class LidarExploration:
 
 
 class NoisyAgent:
-    """The agent in the loop with Gaussian action noise, at cheaper planning settings."""
+    """The agent in the loop with Gaussian action noise, with the collection ``planner``."""
 
-    def __init__(self, agent: SamilAgent, noise: float, rng: np.random.Generator) -> None:
-        self.agent, self.noise, self.rng = agent, noise, rng
+    def __init__(
+        self,
+        agent: SamilAgent,
+        planner: PlannerConfig,
+        noise: float,
+        rng: np.random.Generator,
+    ) -> None:
+        self.agent, self.planner, self.noise, self.rng = agent, planner, noise, rng
+        self.memory = ActingMemory()
 
     def reset(self) -> None:
-        self.agent.reset()
+        self.memory = ActingMemory(seed=int(self.rng.integers(2**31)))
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        action, _ = self.agent.act(obs)
+        action, _, self.memory = self.agent.act(obs, self.memory, self.planner)
         return np.clip(action + self.rng.normal(0, self.noise, 2), -1.0, 1.0).astype(np.float32)
 
 
@@ -349,53 +357,23 @@ def world_model_update(
     return {k: float(v) for k, v in losses.items()}
 
 
-def improved_policy(res: SearchResult, scale: float = PRIOR_Q_SCALE) -> np.ndarray:
-    """The goal prior's distillation target from one root search, ``[K]``.
-
-    ``softmax(log pi(g|s) + scale * q_hat(g))`` over the unpruned goals, ``q_hat`` the root's
-    completed Q (backed-up mean where visited, ``r + discount * V`` otherwise) min-max scaled to
-    [0, 1] over them; pruned goals get 0. This is Gumbel MuZero's completed-Q target
-    (Danihelka et al., 2022): unlike the visit counts of a 16-simulation search, which mostly
-    echo the prior, it moves the prior toward the goals the model rates higher. A retrain with
-    it (``samil_v4``) did not raise return (README, "Results").
-    """
-    keep = ~res.pruned
-    q = res.q[keep]
-    q_hat = (res.q - q.min()) / max(float(q.max() - q.min()), 1e-6)
-    logits = np.log(np.maximum(res.prior, 1e-8)) + scale * q_hat
-    logits = np.where(keep, logits, -np.inf)
-    z = np.exp(logits - logits.max())
-    return z / z.sum()
-
-
 def distill_goal_prior(
     agent: SamilAgent,
     obs: np.ndarray,
     opt: torch.optim.Optimizer,
-    target: str = "visits",
+    planner: PlannerConfig,
     epochs: int = 40,
 ) -> float:
-    """Fit pi(g|s) on ``obs [N, 60]`` to one root search per state: its root visit
-    distribution (``target="visits"``) or its improved policy (``"completed_q"``,
-    ``improved_policy``)."""
-    if target not in ("visits", "completed_q"):
-        raise ValueError(f"unknown prior target {target!r}")
-    params = agent.search_params()
+    """Fit pi(g|s) on ``obs [N, 60]`` to the root visit distribution of one SPUCT search per
+    state (MuZero-style distillation); returns the last cross-entropy."""
     targets, hs, goals = [], [], []
     with torch.no_grad():
         for o in obs:
-            o_t = torch.as_tensor(o).view(1, -1)
-            h = agent.hidden(o_t)
-            g = agent.goal_proposer(o_t)
-            root = agent._expansion(h, torch.tensor([IDENTITY_POSE]), g[0], g)
-            res = search(root, lambda node, g=g: agent.expand(node, g[0, -1:]), params)
-            if target == "completed_q":
-                targets.append(improved_policy(res).astype(np.float32))
-            else:
-                v = res.visits.astype(np.float32)
-                targets.append(v / max(v.sum(), 1.0))
-            hs.append(h[0])
-            goals.append(g[0])
+            _, (h, g, res) = agent.root_search(o, planner)
+            v = res.visits.astype(np.float32)
+            targets.append(v / max(v.sum(), 1.0))
+            hs.append(h)
+            goals.append(g)
     tgt = torch.as_tensor(np.stack(targets))
     h, g = torch.stack(hs), torch.stack(goals)
     loss = torch.tensor(0.0)
@@ -411,202 +389,249 @@ def distill_goal_prior(
 # -- the run ---------------------------------------------------------------------------------
 
 
-def collect(
-    env,  # noqa: ANN001
-    policy: Any,
-    steps: int,
-    seed0: int,
-    agent: SamilAgent,
-    replay: Replay,
-    score_fn: ScoreFn,
-    bar: tqdm | None,
-) -> int:
-    """Collect at least ``steps`` env steps of whole episodes into ``replay``; returns steps."""
-    done = 0
-    i = 0
-    while done < steps:
-        if hasattr(policy, "reset"):
-            policy.reset()
-        ep = run_episode(
-            env,
-            policy,
-            seed=seed0 + i,
-            action_repeat=agent.cfg.action_repeat,
-            on_step=bar.update if bar is not None else None,
-        )
-        replay.add(ep, score_fn(ep.obs, ep.priv), agent.cfg.discount)
-        done += ep.env_steps
-        i += 1
+def collect(run: Run, policy: Any, steps: int, seed0: int, bar: tqdm | None) -> int:
+    """Collect at least ``steps`` env steps of whole episodes into the replay; returns steps."""
+    agent, done, i = run.agent, 0, 0
+    env = make_env()
+    try:
+        while done < steps:
+            if hasattr(policy, "reset"):
+                policy.reset()
+            ep = run_episode(
+                env,
+                policy,
+                seed=seed0 + i,
+                action_repeat=agent.cfg.action_repeat,
+                on_step=bar.update if bar is not None else None,
+            )
+            run.replay.add(ep, run.score_fn(ep.obs, ep.priv), agent.cfg.discount)
+            done += ep.env_steps
+            i += 1
+    finally:
+        env.close()
     return done
 
 
-def train(args: TrainArgs) -> dict[str, Any]:
-    """Run (or resume) one SAMIL training run; returns the final metrics."""
-    torch.set_num_threads(args.threads)
-    out = Path(args.out)
-    work = Path(args.work or f"runs/samil/seed{args.seed}")
-    out.mkdir(parents=True, exist_ok=True)
-    work.mkdir(parents=True, exist_ok=True)
-    rng = np.random.default_rng(args.seed)
-    torch.manual_seed(args.seed)
-    cfg = SamilConfig.from_dict({**SamilConfig().to_dict(), **args.config})
-    agent = SamilAgent(cfg)
-    joint_info, calibrations = load_default_joint(agent)
-    if args.score_source == "joint" and not calibrations:
-        raise FileNotFoundError(f"score_source='joint' needs trained joint weights: {joint_info}")
-    score_fn = make_score_fn(args.score_source, agent, calibrations)
-    wm_opt = torch.optim.Adam(agent.world_model.parameters(), lr=args.lr)
-    prior_opt = torch.optim.Adam(agent.goal_prior.parameters(), lr=1e-3)
-    replay = Replay()
-    state_path = work / "state.pt"
-    env_steps, wall_before, chunk = 0, 0.0, 0
-    if state_path.exists():
-        st = torch.load(state_path, map_location="cpu", weights_only=False)
-        agent.load_state_dict(st["agent"])
-        wm_opt.load_state_dict(st["wm_opt"])
-        prior_opt.load_state_dict(st["prior_opt"])
-        replay.load(st["replay"])
-        env_steps, wall_before, chunk = st["env_steps"], st["wall_s"], st["chunk"]
-        rng = st["rng"]
-    start = time.time() - wall_before
-    curve = LearningCurve(out / "curve.jsonl", every=args.eval_every, episodes=args.eval_episodes)
-    curve.start = start
-    curve.next_at = (env_steps // args.eval_every + 1) * args.eval_every
-    env = make_env()
-    bar = tqdm(
-        total=args.env_steps,
-        initial=env_steps,
-        desc="samil env steps",
-        unit="step",
-        disable=not args.progress,
-    )
-    log = open(out / "train_log.jsonl", "a")
-    collect_cfg = dataclasses.replace(cfg, **args.collect_config)
+@dataclass
+class Run:
+    """Everything a training run carries between stages (``state.pt`` holds it for resuming)."""
 
-    def save_state() -> None:
+    args: TrainArgs
+    agent: SamilAgent
+    score_fn: ScoreFn
+    joint_info: str
+    wm_opt: torch.optim.Optimizer
+    prior_opt: torch.optim.Optimizer
+    replay: Replay
+    rng: np.random.Generator
+    out: Path
+    work: Path
+    collect_planner: PlannerConfig
+    eval_planner: PlannerConfig
+    env_steps: int = 0
+    chunk: int = 0
+    start: float = field(default_factory=time.time)
+    losses: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def state_path(self) -> Path:
+        return self.work / "state.pt"
+
+    def save_state(self) -> None:
         import io
 
         buf = io.BytesIO()
         torch.save(
             {
-                "agent": agent.state_dict(),
-                "wm_opt": wm_opt.state_dict(),
-                "prior_opt": prior_opt.state_dict(),
-                "replay": replay.state(),
-                "env_steps": env_steps,
-                "wall_s": time.time() - start,
-                "chunk": chunk,
-                "rng": rng,
-                "args": asdict(args),
+                "agent": self.agent.state_dict(),
+                "wm_opt": self.wm_opt.state_dict(),
+                "prior_opt": self.prior_opt.state_dict(),
+                "replay": self.replay.state(),
+                "env_steps": self.env_steps,
+                "wall_s": time.time() - self.start,
+                "chunk": self.chunk,
+                "rng": self.rng,
+                "args": asdict(self.args),
             },
             buf,
         )
-        atomic_write_bytes(state_path, buf.getvalue())
+        atomic_write_bytes(self.state_path, buf.getvalue())
 
-    if env_steps == 0:
-        n = collect(
-            env,
-            LidarExploration(rng),
-            args.explore_steps,
-            1_000_000 * (args.seed + 1),
-            agent,
-            replay,
-            score_fn,
-            bar,
-        )
-        env_steps += n
-        agent.encoder.fit(torch.as_tensor(replay.all_obs()))
-        save_state()
+    def log(self, row: dict[str, Any]) -> None:
+        row = {"env_steps": self.env_steps, "wall_s": round(time.time() - self.start, 1), **row}
+        with open(self.out / "train_log.jsonl", "a") as f:
+            f.write(json.dumps(row) + "\n")
 
-    while True:
-        updates = args.first_updates if chunk == 0 else args.updates_per_chunk
-        agent.train()
-        losses: dict[str, float] = {}
-        for _ in range(updates):
-            losses = world_model_update(
-                agent, replay.sample(args.batch_size, args.seq_len, rng), wm_opt
-            )
-        agent.eval()
-        prior_loss = distill_goal_prior(
-            agent,
-            replay.sample_obs(args.distill_states, rng),
-            prior_opt,
-            args.prior_target,
-            args.prior_epochs,
-        )
-        chunk += 1
-        row = {
-            "env_steps": env_steps,
-            "chunk": chunk,
-            "wall_s": round(time.time() - start, 1),
-            "prior_loss": round(prior_loss, 4),
-            **{k: round(v, 4) for k, v in losses.items()},
-        }
-        log.write(json.dumps(row) + "\n")
-        log.flush()
-        bar.set_postfix(nll=f"{losses.get('nll', 0):.3f}", pose=f"{losses.get('pose', 0):.3f}")
-        torch.manual_seed(args.seed)
-        curve.maybe_log(env_steps, agent)
-        if env_steps >= args.env_steps:
-            break
-        policy = NoisyAgent(agent, args.action_noise, rng)
-        steps = min(args.chunk_steps, args.env_steps - env_steps)
-        agent.cfg = collect_cfg
-        try:
-            env_steps += collect(
-                env,
-                policy,
-                steps,
-                1_000_000 * (args.seed + 1) + 10_000 * chunk,
-                agent,
-                replay,
-                score_fn,
-                bar,
-            )
-        finally:
-            agent.cfg = cfg
-        save_state()
-        save_agent(agent, work / "checkpoint", args, env_steps, {}, joint_info)
-    bar.close()
-    agent.train()
-    for _ in range(args.final_updates):
-        losses = world_model_update(
-            agent, replay.sample(args.batch_size, args.seq_len, rng), wm_opt
-        )
-    agent.eval()
-    if args.final_updates:
-        prior_loss = distill_goal_prior(
-            agent,
-            replay.sample_obs(args.final_distill_states, rng),
-            prior_opt,
-            args.prior_target,
-            args.prior_epochs,
-        )
-        row = {
-            "env_steps": env_steps,
-            "chunk": "final",
-            "updates": args.final_updates,
-            "wall_s": round(time.time() - start, 1),
-            "prior_loss": round(prior_loss, 4),
-            **{k: round(v, 4) for k, v in losses.items()},
-        }
-        log.write(json.dumps(row) + "\n")
-    log.close()
+
+def start_run(args: TrainArgs) -> Run:
+    """Build the agent, optimizers and replay, or resume them from ``work/state.pt``."""
+    torch.set_num_threads(args.threads)
+    out = Path(args.out)
+    work = Path(args.work or f"runs/samil/seed{args.seed}")
+    out.mkdir(parents=True, exist_ok=True)
+    work.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(args.seed)
-    t0 = time.time()
-    metrics = evaluate(agent, seeds=eval_seeds(args.final_eval_episodes), progress=args.progress)
-    metrics.update(
-        env_steps=env_steps,
-        seed=args.seed,
-        train_wall_s=round(t0 - start, 1),
-        eval_wall_s=round(time.time() - t0, 1),
-        wall_s=round(time.time() - start, 1),
-        score_source=args.score_source,
-        unc_threshold=cfg.unc_threshold,
+    agent = SamilAgent(ModelConfig(**args.model_config))
+    joint_info, calibrations = load_default_joint(agent)
+    if args.score_source == "joint" and not calibrations:
+        raise FileNotFoundError(f"score_source='joint' needs trained joint weights: {joint_info}")
+    run = Run(
+        args=args,
+        agent=agent,
+        score_fn=make_score_fn(args.score_source, agent, calibrations),
+        joint_info=joint_info,
+        wm_opt=torch.optim.Adam(agent.world_model.parameters(), lr=args.lr),
+        prior_opt=torch.optim.Adam(agent.goal_prior.parameters(), lr=1e-3),
+        replay=Replay(),
+        rng=np.random.default_rng(args.seed),
+        out=out,
+        work=work,
+        collect_planner=PlannerConfig().with_overrides(args.collect_planner),
+        eval_planner=PlannerConfig().with_overrides(args.eval_planner),
     )
-    save_agent(agent, work / "checkpoint", args, env_steps, metrics, joint_info)
-    (out / "result.json").write_text(json.dumps(metrics, indent=2, default=float) + "\n")
+    if run.state_path.exists():
+        st = torch.load(run.state_path, map_location="cpu", weights_only=False)
+        agent.load_state_dict(st["agent"])
+        run.wm_opt.load_state_dict(st["wm_opt"])
+        run.prior_opt.load_state_dict(st["prior_opt"])
+        run.replay.load(st["replay"])
+        run.env_steps, run.chunk, run.rng = st["env_steps"], st["chunk"], st["rng"]
+        run.start = time.time() - st["wall_s"]
+    return run
+
+
+def explore(run: Run, bar: tqdm | None) -> None:
+    """Stage 1: ``explore_steps`` of ``LidarExploration``, then fit eq. 1's standardization."""
+    a = run.args
+    policy = LidarExploration(run.rng)
+    seed0 = 1_000_000 * (a.seed + 1)
+    run.env_steps += collect(run, policy, a.explore_steps, seed0, bar)
+    run.agent.encoder.fit(torch.as_tensor(run.replay.all_obs()))
+    run.save_state()
+
+
+def fit_world_model(run: Run, updates: int) -> None:
+    """``updates`` steps of eq. 3 on replayed windows."""
+    a = run.args
+    run.agent.train()
+    for _ in range(updates):
+        batch = run.replay.sample(a.batch_size, a.seq_len, run.rng)
+        run.losses = world_model_update(run.agent, batch, run.wm_opt)
+    run.agent.eval()
+
+
+def fit_goal_prior(run: Run, states: int) -> float:
+    """Distill pi(g|s) from SPUCT visit counts on ``states`` replayed observations."""
+    obs = run.replay.sample_obs(states, run.rng)
+    return distill_goal_prior(
+        run.agent, obs, run.prior_opt, run.collect_planner, run.args.prior_epochs
+    )
+
+
+def collect_chunk(run: Run, bar: tqdm | None) -> None:
+    """The agent in the loop (with action noise) for the next ``chunk_steps`` env steps."""
+    a = run.args
+    policy = NoisyAgent(run.agent, run.collect_planner, a.action_noise, run.rng)
+    steps = min(a.chunk_steps, a.env_steps - run.env_steps)
+    seed0 = 1_000_000 * (a.seed + 1) + 10_000 * run.chunk
+    run.env_steps += collect(run, policy, steps, seed0, bar)
+    run.save_state()
+    save_agent(run, {})
+
+
+def log_curve(run: Run, curve: LearningCurve) -> None:
+    """A learning-curve row (the planner defaults) when ``eval_every`` env steps have passed."""
+    curve.maybe_log(run.env_steps, run.agent)
+
+
+def final_fit(run: Run) -> None:
+    """Stage 3: ``final_updates`` on the full replay and a last prior distillation."""
+    a = run.args
+    if not a.final_updates:
+        return
+    fit_world_model(run, a.final_updates)
+    prior_loss = fit_goal_prior(run, a.final_distill_states)
+    run.log(
+        {
+            "chunk": "final",
+            "updates": a.final_updates,
+            "prior_loss": round(prior_loss, 4),
+            **{k: round(v, 4) for k, v in run.losses.items()},
+        }
+    )
+
+
+def final_evaluation(run: Run) -> dict[str, Any]:
+    """Stage 4: evaluate on the fixed seeds, save the checkpoint and ``result.json``."""
+    a = run.args
+    t0 = time.time()
+    metrics = evaluate(
+        run.agent,
+        seeds=eval_seeds(a.final_eval_episodes),
+        planner=run.eval_planner,
+        progress=a.progress,
+    )
+    metrics.update(
+        env_steps=run.env_steps,
+        seed=a.seed,
+        train_wall_s=round(t0 - run.start, 1),
+        eval_wall_s=round(time.time() - t0, 1),
+        wall_s=round(time.time() - run.start, 1),
+        score_source=a.score_source,
+        provenance=provenance(
+            train_command(a),
+            train_args=asdict(a),
+            model_config=run.agent.cfg.to_dict(),
+            collect_planner=run.collect_planner.to_dict(),
+        ),
+    )
+    save_agent(run, metrics)
+    (run.out / "result.json").write_text(json.dumps(metrics, indent=2, default=float) + "\n")
     return metrics
+
+
+def train(args: TrainArgs) -> dict[str, Any]:
+    """Run (or resume) one SAMIL training run; returns the final metrics."""
+    run = start_run(args)
+    curve = LearningCurve(
+        run.out / "curve.jsonl",
+        every=args.eval_every,
+        episodes=args.eval_episodes,
+        planner=run.eval_planner,
+    )
+    curve.start = run.start
+    curve.next_at = (run.env_steps // args.eval_every + 1) * args.eval_every
+    bar = tqdm(
+        total=args.env_steps,
+        initial=run.env_steps,
+        desc="samil env steps",
+        unit="step",
+        disable=not args.progress,
+    )
+    try:
+        if run.env_steps == 0:
+            explore(run, bar)
+        while True:
+            fit_world_model(run, args.first_updates if run.chunk == 0 else args.updates_per_chunk)
+            prior_loss = fit_goal_prior(run, args.distill_states)
+            run.chunk += 1
+            run.log(
+                {
+                    "chunk": run.chunk,
+                    "prior_loss": round(prior_loss, 4),
+                    **{k: round(v, 4) for k, v in run.losses.items()},
+                }
+            )
+            bar.set_postfix(nll=f"{run.losses.get('nll', 0):.3f}")
+            log_curve(run, curve)
+            if run.env_steps >= args.env_steps:
+                break
+            collect_chunk(run, bar)
+    finally:
+        bar.close()
+        curve.close()
+    final_fit(run)
+    return final_evaluation(run)
 
 
 def train_command(args: TrainArgs) -> str:
@@ -617,14 +642,10 @@ def train_command(args: TrainArgs) -> str:
     )
     if args.updates_per_chunk != TrainArgs.updates_per_chunk:
         cmd += f" --updates-per-chunk {args.updates_per_chunk}"
-    if args.config.get("soft_log_var") is False:
-        cmd += " --hard-clamp"
-    if args.config.get("intuitive_choice", "model") != "model":
-        cmd += f" --intuitive-choice {args.config['intuitive_choice']}"
-    if args.config.get("defer_escape") is False:
-        cmd += " --no-defer-escape"
-    if args.prior_target != TrainArgs.prior_target:
-        cmd += f" --prior-target {args.prior_target}"
+    default_collect = TrainArgs().collect_planner
+    for key, value in sorted(args.collect_planner.items()):
+        if default_collect.get(key) != value:
+            cmd += f" --collect-set {key}={str(value).lower()}"
     if args.prior_epochs != TrainArgs.prior_epochs:
         cmd += f" --prior-epochs {args.prior_epochs}"
     if args.final_distill_states != TrainArgs.final_distill_states:
@@ -632,24 +653,27 @@ def train_command(args: TrainArgs) -> str:
     return cmd
 
 
-def save_agent(
-    agent: SamilAgent,
-    path: Path,
-    args: TrainArgs,
-    env_steps: int,
-    metrics: dict[str, Any],
-    joint_info: str,
-) -> None:
+def save_agent(run: Run, metrics: dict[str, Any]) -> None:
     """Write the agent checkpoint with its manifest (metrics empty until the final evaluation)."""
-    agent.save(
-        path,
+    a = run.args
+    run.agent.save(
+        run.work / "checkpoint",
         Manifest(
-            name=f"samil-seed{args.seed}",
-            seed=args.seed,
-            env_steps=env_steps,
-            command=train_command(args),
-            metrics={k: v for k, v in metrics.items() if not isinstance(v, list)},
-            notes=f"joint embedding: {joint_info}; score source: {args.score_source} "
+            name=f"samil-seed{a.seed}",
+            seed=a.seed,
+            env_steps=run.env_steps,
+            command=train_command(a),
+            training={
+                "args": asdict(a),
+                "planner": run.collect_planner.to_dict(),
+                "score_source": a.score_source,
+                "joint": run.joint_info,
+            },
+            metrics={k: v for k, v in metrics.items() if not isinstance(v, list | dict)},
+            evaluation={"planner": run.eval_planner.to_dict(), "command": "final evaluation"}
+            if metrics
+            else {},
+            notes=f"joint embedding: {run.joint_info}; score source: {a.score_source} "
             "(world-model targets: calibration 'agent', sharpness 3)",
         ),
     )

@@ -22,7 +22,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from samil_core.config import SamilConfig
+from samil_core.config import ModelConfig
 
 LOG_VAR_MIN, LOG_VAR_MAX = -8.0, 0.0  # targets are standardized: var <= 1 (pure noise)
 
@@ -47,7 +47,7 @@ def gaussian_nll(mean: Tensor, log_var: Tensor, target: Tensor) -> Tensor:
 
 
 class WorldModel(nn.Module):
-    def __init__(self, cfg: SamilConfig) -> None:
+    def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
         d, h, a = cfg.latent_dim, cfg.hidden_dim, cfg.act_dim
         self.cfg = cfg
@@ -71,9 +71,7 @@ class WorldModel(nn.Module):
     def latent(self, h: Tensor) -> tuple[Tensor, Tensor]:
         """``[B, H]`` -> mean, log-variance ``[B, D]`` of the obfuscated latent."""
         mean, raw = self._latent(h).chunk(2, dim=-1)
-        if self.cfg.soft_log_var:
-            return mean, soft_bound(raw, LOG_VAR_MIN, LOG_VAR_MAX)
-        return mean, raw.clamp(LOG_VAR_MIN, LOG_VAR_MAX)
+        return mean, soft_bound(raw, LOG_VAR_MIN, LOG_VAR_MAX)
 
     def unc(self, h: Tensor) -> Tensor:
         """Mean predicted variance over latent dims, ``[B]`` (about 1 where values are violated)."""

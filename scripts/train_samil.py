@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 
+from samil_core.config import parse_overrides
 from samil_core.training import TrainArgs, train
 
 
@@ -24,27 +25,12 @@ def main() -> None:
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--updates-per-chunk", type=int, default=None, help="world-model updates")
     p.add_argument(
-        "--soft-log-var", action="store_true", help="softplus log-variance bounds (the default)"
-    )
-    p.add_argument(
-        "--hard-clamp", action="store_true", help="SamilConfig.soft_log_var=False (session 3)"
-    )
-    p.add_argument(
-        "--prior-target",
-        default=None,
-        choices=["completed_q", "visits"],
-        help="goal-prior distillation target (default visits; completed_q: samil_v4)",
-    )
-    p.add_argument(
-        "--intuitive-choice",
-        default=None,
-        choices=["model", "prior"],
-        help="System 1 while collecting data (default model; prior: the session-5 runs)",
-    )
-    p.add_argument(
-        "--no-defer-escape",
-        action="store_true",
-        help="SamilConfig.defer_escape=False while collecting data (the session-5 runs)",
+        "--collect-set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="planner setting while collecting data (the session-5 runs:"
+        " intuitive_choice=prior, defer_escape=false)",
     )
     p.add_argument("--prior-epochs", type=int, default=None)
     p.add_argument("--final-distill-states", type=int, default=None)
@@ -55,18 +41,14 @@ def main() -> None:
     root = "benchmarks/results/quick/runs" if a.quick else "benchmarks/results/runs"
     kw["out"] = a.out or f"{root}/samil/seed{a.seed}"
     kw["work"] = a.work or f"runs/samil{'-quick' if a.quick else ''}/seed{a.seed}"
-    for name in ("updates_per_chunk", "prior_target", "prior_epochs", "final_distill_states"):
+    for name in ("updates_per_chunk", "prior_epochs", "final_distill_states"):
         if getattr(a, name) is not None:
             kw[name] = getattr(a, name)
     args = TrainArgs.quick(**kw) if a.quick else TrainArgs(**kw)
-    if a.soft_log_var and a.hard_clamp:
-        p.error("--soft-log-var and --hard-clamp exclude each other")
-    if a.hard_clamp:
-        args.config = {**args.config, "soft_log_var": False}
-    if a.intuitive_choice is not None:
-        args.config = {**args.config, "intuitive_choice": a.intuitive_choice}
-    if a.no_defer_escape:
-        args.config = {**args.config, "defer_escape": False}
+    try:
+        args.collect_planner = {**args.collect_planner, **parse_overrides(a.collect_set)}
+    except ValueError as e:
+        p.error(str(e))
     metrics = train(args)
     print(json.dumps({k: v for k, v in metrics.items() if not isinstance(v, list)}, indent=2))
 

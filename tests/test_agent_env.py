@@ -3,25 +3,30 @@
 import numpy as np
 import torch
 
-from samil_core.agent import SamilAgent, steer
+from samil_core.agent import ActingMemory, SamilAgent, steer
+from samil_core.config import PlannerConfig
 from samil_core.envs import (
     GOAL_LIDAR,
+    LIDAR_BINS,
     OBS_DIM,
     lidar_to_ego_points,
     make_env,
     privileged_state,
     run_episode,
 )
+from samil_core.goals import sensed_goal
 
 
 def test_untrained_agent_runs_200_steps_of_the_real_env():
     torch.manual_seed(0)
     agent = SamilAgent()
-    plans = []
+    planner = PlannerConfig(simulations=4, mpc_samples=32)
+    plans, memory = [], ActingMemory(seed=0)
 
     def policy(obs):
+        nonlocal memory
         assert obs.shape == (OBS_DIM,)
-        action, plan = agent.act(obs, generator=torch.Generator().manual_seed(0))
+        action, plan, memory = agent.act(obs, memory, planner)
         plans.append(plan)
         return action
 
@@ -29,27 +34,39 @@ def test_untrained_agent_runs_200_steps_of_the_real_env():
         make_env(), policy, seed=0, action_repeat=agent.cfg.action_repeat, max_env_steps=200
     )
     assert ep.env_steps == 200
-    assert ep.actions.shape == (200 // agent.cfg.action_repeat, 2)
+    decisions = 200 // agent.cfg.action_repeat
+    assert ep.actions.shape == (decisions, 2) and len(plans) == decisions
+    assert memory.decisions == decisions and memory.seed == 0
     assert np.all(np.abs(ep.actions) <= 1.0)
+    assert np.allclose(ep.actions, [p.action for p in plans])  # the plans' actions were executed
     p = plans[-1]
     assert len(p.candidates) == agent.cfg.num_goals
     assert p.system in ("intuitive", "deliberate")
     assert all(c.unc >= 0 for c in p.candidates)
 
 
-def test_privileged_state_agrees_with_the_goal_lidar():
+def test_goal_lidar_locates_the_goal_that_the_simulator_holds():
+    """The goal lidar, read as the agent reads it, agrees with the privileged goal position:
+    the strongest bin gives the distance (a bin reads (3 - d) / 3) and the bearing's sector;
+    the bin's centre point is within half a sector of the goal, and ``sensed_goal`` (the
+    reading-weighted bearing of the peak and its neighbours) within 5 mm."""
     env = make_env()
-    obs, _ = env.reset(seed=1)
-    priv = privileged_state(env)
-    goal = priv.to_ego(priv.goal_xy)
-    lidar = obs[GOAL_LIDAR]
-    peak = int(np.argmax(lidar))
-    assert np.linalg.norm(lidar_to_ego_points(lidar)[peak]) == np.float64(
-        np.linalg.norm(lidar_to_ego_points(lidar)[peak])
-    )
-    assert abs(np.linalg.norm(goal) - 3 * (1 - lidar[peak])) < 1e-3
-    bearing = np.arctan2(goal[1], goal[0]) % (2 * np.pi)
-    assert int(bearing // (2 * np.pi / 16)) == peak
+    sector = 2 * np.pi / LIDAR_BINS
+    for seed in range(1, 6):
+        obs, _ = env.reset(seed=seed)
+        priv = privileged_state(env)
+        goal = priv.to_ego(priv.goal_xy)
+        dist = np.linalg.norm(goal)
+        lidar = obs[GOAL_LIDAR]
+        peak = int(np.argmax(lidar))
+        assert abs(dist - 3 * (1 - lidar[peak])) < 1e-3
+        bearing = np.arctan2(goal[1], goal[0]) % (2 * np.pi)
+        assert int(bearing // sector) == peak
+        point = lidar_to_ego_points(lidar)[peak]
+        assert np.linalg.norm(point - goal) <= 2 * dist * np.sin(sector / 4) + 1e-3
+        sensed = sensed_goal(torch.as_tensor(obs).view(1, -1))[0].numpy()
+        assert np.linalg.norm(sensed - goal) < 5e-3
+    env.close()
 
 
 def test_cost_is_one_exactly_when_inside_a_hazard():

@@ -1,4 +1,4 @@
-"""The versioned checkpoint format round-trips every model part."""
+"""Checkpoint format 2: every model part round-trips; other formats and layouts are refused."""
 
 import json
 from pathlib import Path
@@ -7,67 +7,144 @@ import numpy as np
 import pytest
 import torch
 
-from samil_core.agent import SamilAgent
-from samil_core.checkpoint import Manifest
-from samil_core.config import SamilConfig
+from samil_core.agent import ActingMemory, SamilAgent
+from samil_core.alignment import JointEmbedding
+from samil_core.checkpoint import FORMAT_VERSION, Manifest, load_checkpoint, save_checkpoint
+from samil_core.config import ModelConfig, PlannerConfig
+
+REPO = Path(__file__).resolve().parents[1]
+SMALL = ModelConfig(hidden_dim=32)
+
+
+def _edit_manifest(path: Path, edit) -> None:
+    m = json.loads((path / "manifest.json").read_text())
+    edit(m)
+    (path / "manifest.json").write_text(json.dumps(m))
 
 
 def test_round_trip_and_manifest(tmp_path):
     torch.manual_seed(0)
-    agent = SamilAgent(SamilConfig(hidden_dim=32, simulations=4, mpc_samples=16))
+    agent = SamilAgent(SMALL)
     agent.encoder.fit(torch.randn(100, 60) * 2 + 1)
-    agent.save(tmp_path / "ck", Manifest(seed=3, env_steps=1234, metrics={"return": 1.5}))
-    loaded, manifest = SamilAgent.load(tmp_path / "ck")
-    assert manifest.seed == 3 and manifest.env_steps == 1234
-    assert manifest.metrics == {"return": 1.5}
-    assert manifest.config["hidden_dim"] == 32 and loaded.cfg.hidden_dim == 32
-    for k, v in agent.state_dict().items():
-        assert torch.equal(v, loaded.state_dict()[k]), k
+    manifest = Manifest(
+        seed=3,
+        env_steps=1234,
+        metrics={"return": 1.5},
+        training={"planner": PlannerConfig(simulations=8).to_dict()},
+        evaluation={"planner": PlannerConfig().to_dict()},
+    )
+    agent.save(tmp_path / "ck", manifest)
+    saved = json.loads((tmp_path / "ck" / "manifest.json").read_text())
+    assert saved["format_version"] == FORMAT_VERSION == 2
+    assert saved["model_config"] == SMALL.to_dict()  # every key, written explicitly
+    assert "config" not in saved
+    loaded, m = SamilAgent.load(tmp_path / "ck")
+    assert m.seed == 3 and m.env_steps == 1234 and m.metrics == {"return": 1.5}
+    assert m.training["planner"]["simulations"] == 8
+    assert loaded.cfg == SMALL
+    own, theirs = agent.state_dict(), loaded.state_dict()
+    assert own.keys() == theirs.keys()
+    for k, v in own.items():
+        assert torch.equal(v, theirs[k]), k
     obs = np.random.default_rng(0).normal(size=60).astype(np.float32)
-    p1 = agent.plan(obs, generator=torch.Generator().manual_seed(1))
-    p2 = loaded.plan(obs, generator=torch.Generator().manual_seed(1))
-    assert p1.actions == p2.actions
+    planner = PlannerConfig(simulations=4, mpc_samples=16, steer_when_safe=False)
+    p1 = agent.plan(obs, ActingMemory(seed=1), planner, mode="deliberate")
+    p2 = loaded.plan(obs, ActingMemory(seed=1), planner, mode="deliberate")
+    assert p1.to_dict() == p2.to_dict()
+
+
+def test_save_checkpoint_writes_a_format_2_weights_blob(tmp_path):
+    state = {"w": torch.arange(3.0)}
+    save_checkpoint(tmp_path / "ck", state, {"x": 1}, Manifest(format_version=1))
+    blob = torch.load(tmp_path / "ck" / "weights.pt", weights_only=True)
+    assert blob["format_version"] == 2 and torch.equal(blob["state_dict"]["w"], state["w"])
+    loaded_state, manifest = load_checkpoint(tmp_path / "ck")
+    assert manifest.format_version == 2 and manifest.model_config == {"x": 1}
+    assert torch.equal(loaded_state["w"], state["w"])
 
 
 def test_refuses_other_format_versions(tmp_path):
-    agent = SamilAgent(SamilConfig(hidden_dim=16))
-    agent.save(tmp_path / "ck", Manifest())
-    m = json.loads((tmp_path / "ck" / "manifest.json").read_text())
-    m["format_version"] = 99
-    (tmp_path / "ck" / "manifest.json").write_text(json.dumps(m))
-    with pytest.raises(ValueError, match="format"):
+    SamilAgent(SMALL).save(tmp_path / "ck", Manifest())
+    _edit_manifest(tmp_path / "ck", lambda m: m.update(format_version=99))
+    with pytest.raises(ValueError, match="format 99 is not supported"):
         SamilAgent.load(tmp_path / "ck")
 
 
-def load_without_key(agent: SamilAgent, key: str, path: Path) -> SamilAgent:
-    """Save ``agent``, drop ``key`` from its saved config (as older checkpoints lack it), load."""
-    agent.save(path, Manifest())
-    manifest = json.loads((path / "manifest.json").read_text())
-    del manifest["config"][key]
-    (path / "manifest.json").write_text(json.dumps(manifest))
-    return SamilAgent.load(path)[0]
+def test_format_1_manifest_is_refused_and_names_the_migration_script(tmp_path):
+    SamilAgent(SMALL).save(tmp_path / "ck", Manifest())
+
+    def to_format_1(m):
+        m["format_version"] = 1
+        m["config"] = m.pop("model_config")
+
+    _edit_manifest(tmp_path / "ck", to_format_1)
+    with pytest.raises(ValueError, match="scripts/migrate_checkpoint.py"):
+        SamilAgent.load(tmp_path / "ck")
+    with pytest.raises(ValueError, match=r"format 1 is not supported \(want 2"):
+        Manifest.from_dict(json.loads((tmp_path / "ck" / "manifest.json").read_text()))
 
 
-def test_checkpoints_without_the_log_var_option_keep_the_hard_clamp(tmp_path):
-    """``soft_log_var`` is new: a saved config without it was trained with the clamp."""
-    assert SamilConfig().soft_log_var is True
-    old = SamilConfig().to_dict()
-    del old["soft_log_var"]
-    assert SamilConfig.from_dict(old).soft_log_var is False
-    agent = SamilAgent(SamilConfig(hidden_dim=32, soft_log_var=False))
-    loaded = load_without_key(agent, "soft_log_var", tmp_path / "ck")
-    assert loaded.world_model.cfg.soft_log_var is False
-    h = torch.randn(4, 32) * 10
-    assert torch.equal(loaded.world_model.unc(h), agent.world_model.unc(h))
+def test_format_1_weights_are_refused(tmp_path):
+    agent = SamilAgent(SMALL)
+    agent.save(tmp_path / "ck", Manifest())
+    torch.save({"format_version": 1, "state_dict": agent.state_dict()}, tmp_path / "ck/weights.pt")
+    with pytest.raises(ValueError, match="weights format 1 is not supported.*migrate_checkpoint"):
+        SamilAgent.load(tmp_path / "ck")
 
 
-def test_checkpoints_without_object_distances_keep_the_observation_only_input(tmp_path):
-    """``wm_object_distances`` is new: a saved config without it had a 60-d world-model input
-    (the session-3 and session-4 runs), and must load with that input and the same hidden
-    states."""
-    assert SamilConfig().wm_object_distances is True
-    agent = SamilAgent(SamilConfig(hidden_dim=32, wm_object_distances=False))
-    loaded = load_without_key(agent, "wm_object_distances", tmp_path / "ck")
-    assert loaded.cfg.wm_object_distances is False and loaded.cfg.wm_input_dim == 60
-    obs = torch.rand(3, 60)
-    assert torch.equal(loaded.hidden(obs), agent.hidden(obs))
+def test_manifest_refuses_unknown_keys(tmp_path):
+    SamilAgent(SMALL).save(tmp_path / "ck", Manifest())
+    _edit_manifest(tmp_path / "ck", lambda m: m.update(config={}, legacy=True))
+    with pytest.raises(ValueError, match=r"unknown keys \['config', 'legacy'\]"):
+        SamilAgent.load(tmp_path / "ck")
+
+
+def test_model_config_lacking_a_key_is_refused_not_defaulted(tmp_path):
+    SamilAgent(SMALL).save(tmp_path / "ck", Manifest())
+    _edit_manifest(tmp_path / "ck", lambda m: m["model_config"].pop("hidden_dim"))
+    with pytest.raises(ValueError, match=r"lacks keys \['hidden_dim'\]"):
+        SamilAgent.load(tmp_path / "ck")
+
+
+def test_joint_embedding_of_another_rank_is_refused_with_the_mismatch_named(tmp_path):
+    """A joint part of another layout is not replaced by random weights: loading fails and the
+    message names the mismatched tensors and their shapes."""
+    agent = SamilAgent(SMALL)
+    agent.joint = JointEmbedding(rank=32)  # the model config's layout has rank 64
+    agent.save(tmp_path / "ck", Manifest())
+    with pytest.raises(ValueError) as err:
+        SamilAgent.load(tmp_path / "ck")
+    msg = str(err.value)
+    assert "do not match the layout of its model config" in msg
+    assert "joint.state_encoder.5.weight: (32, 128) != (64, 128)" in msg
+    assert "joint.state_encoder.6.weight: (384, 32) != (384, 64)" in msg
+
+
+def test_weights_missing_or_extra_joint_keys_are_refused(tmp_path):
+    agent = SamilAgent(SMALL)
+    state = agent.state_dict()
+    missing = {k: v for k, v in state.items() if not k.startswith("joint.value_adapter")}
+    save_checkpoint(tmp_path / "a", missing, SMALL.to_dict(), Manifest())
+    with pytest.raises(ValueError, match=r"missing \['joint\.value_adapter\.0\.weight'"):
+        SamilAgent.load(tmp_path / "a")
+    extra = {**state, "joint.old_projection.weight": torch.zeros(4, 4)}
+    save_checkpoint(tmp_path / "b", extra, SMALL.to_dict(), Manifest())
+    with pytest.raises(ValueError, match=r"unexpected \['joint\.old_projection\.weight'\]"):
+        SamilAgent.load(tmp_path / "b")
+
+
+def test_weights_of_another_model_config_are_refused(tmp_path):
+    """A manifest whose model config does not describe its weights (here: hidden size)."""
+    SamilAgent(SMALL).save(tmp_path / "ck", Manifest())
+    _edit_manifest(tmp_path / "ck", lambda m: m["model_config"].update(hidden_dim=64))
+    with pytest.raises(ValueError, match=r"world_model\._encoder\.0\.0\.weight: \(32, 63\)"):
+        SamilAgent.load(tmp_path / "ck")
+
+
+@pytest.mark.skipif(not (REPO / "models/samil/manifest.json").exists(), reason="no checkpoint")
+def test_committed_checkpoint_is_format_2_with_every_model_key():
+    agent, manifest = SamilAgent.load(REPO / "models/samil")
+    assert manifest.format_version == 2
+    assert set(manifest.model_config) == set(ModelConfig().to_dict())
+    assert agent.cfg == ModelConfig.from_dict(manifest.model_config)
+    assert agent.cfg.wm_input_dim == 63

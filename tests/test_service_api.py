@@ -78,8 +78,12 @@ def test_plan_explains_every_candidate(http, mode):
     assert len(p["actions"]) >= 1 and p["actions"][0] == p["action"]
     assert p["system"] in ("intuitive", "deliberate")
     assert p["sub_policy"] in ("steer", "cem")
-    if mode != "auto":
-        assert p["system"] == mode or p["simulations"] == 0
+    if mode == "intuitive":
+        assert p["system"] == "intuitive" and p["simulations"] == 0
+        assert all(c["visits"] == 0 for c in p["candidates"])
+    if mode == "deliberate":  # the default planner runs 16 simulations from the root
+        assert p["system"] == "deliberate" and p["simulations"] == 16
+        assert sum(c["visits"] for c in p["candidates"]) == 16
     assert len(p["candidates"]) == 9
     for c in p["candidates"]:
         assert {"waypoint", "visits", "q", "prior", "unc", "pruned", "label"} <= set(c)
@@ -88,6 +92,41 @@ def test_plan_explains_every_candidate(http, mode):
     # seeded: the same request gives the same plan
     again = http.post("/v1/plan", json={"observation": obs60(3), "mode": mode, "seed": 1}).json()
     assert again["actions"] == p["actions"]
+
+
+def test_plan_takes_planner_settings_per_request(http):
+    base = {"observation": obs60(3), "mode": "deliberate", "seed": 1}
+    r = http.post("/v1/plan", json={**base, "planner": {"simulations": 4, "horizon": 3}})
+    assert r.status_code == 200, r.text
+    assert r.json()["simulations"] == 4 and len(r.json()["actions"]) == 3
+    r = http.post("/v1/plan", json={**base, "planner": {"mpc_samples": 8, "mpc_elites": 9}})
+    assert r.status_code == 422 and "mpc_elites" in str(r.json()["detail"])
+    r = http.post("/v1/plan", json={**base, "planner": {"unc_memory": 0.8}})
+    assert r.status_code == 422
+
+
+def test_session_steps_exactly_like_the_agent_in_process(http):
+    """The server keeps the agent's ActingMemory: a session's decisions equal act() with the
+    same memory seed in this process, step for step (warm start and escape included)."""
+    import numpy as np
+
+    from samil_core.agent import ActingMemory, SamilAgent
+    from tests.conftest import REPO
+
+    agent, _ = SamilAgent.load(REPO / "models/samil")
+    sid = http.post("/v1/sessions", json={"seed": 11, "planner": {"mpc_samples": 32}}).json()["id"]
+    from samil_core.config import PlannerConfig
+
+    planner = PlannerConfig(mpc_samples=32)
+    memory = ActingMemory(seed=11)
+    for i in range(4):
+        obs = np.asarray(obs60(40 + i), np.float32)
+        remote = http.post(f"/v1/sessions/{sid}/act", json={"observation": obs.tolist()}).json()
+        action, plan, memory = agent.act(obs, memory, planner)
+        assert remote["plan"]["actions"] == plan.actions, i
+        assert remote["plan"]["goal_index"] == plan.goal_index
+    assert memory.decisions == 4
+    http.delete(f"/v1/sessions/{sid}")
 
 
 def test_sessions_keep_state(http):
@@ -147,7 +186,9 @@ def test_models_list_and_activate(http):
     models = http.get("/v1/models").json()["models"]
     bundled = next(m for m in models if m["id"] == "bundled")
     assert (
-        bundled["active"] and bundled["loaded"] and bundled["manifest"]["config"]["obs_dim"] == 60
+        bundled["active"]
+        and bundled["loaded"]
+        and bundled["manifest"]["model_config"]["obs_dim"] == 60
     )
     r = http.post("/v1/models/bundled/activate")
     assert r.status_code == 200 and r.json()["loaded"]

@@ -79,17 +79,57 @@ def test_cancel_running_and_queued_jobs(http):
     assert http.get(f"/v1/jobs/{queued}").json()["status"] == "cancelled"
 
 
+def test_evaluate_job_and_script_give_identical_metrics(http, tmp_path):
+    """One evaluation path: the hosted job and scripts/evaluate_samil.py, same checkpoint and
+    seeds, give the same numbers to the last digit."""
+    import importlib.util
+
+    from tests.conftest import REPO
+
+    cfg = {"episodes": 2, "max_env_steps": 240, "seed": 31000}
+    job = wait(http, submit(http, "evaluate", cfg))
+    assert job["status"] == "succeeded", job["error"]
+    spec = importlib.util.spec_from_file_location(
+        "evaluate_samil", REPO / "scripts/evaluate_samil.py"
+    )
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    argv = ["--checkpoint", str(REPO / "models/samil"), "--episodes", "2", "--seed0", "31000"]
+    local = script.main([*argv, "--max-env-steps", "240", "--no-progress"])
+    for k in ("return_mean", "cost_mean", "goals_mean", "ua_decisions", "uncertainty_avoidance"):
+        assert job["metrics"][k] == local[k], k
+    assert job["metrics"]["per_episode"] == local["per_episode"]
+    assert job["metrics"]["planner"] == local["planner"]
+
+
 def test_distill_job_writes_and_registers_a_checkpoint(http):
     job_id = submit(
-        http, "distill", {"env_steps": 200, "updates": 3, "batch_size": 8, "seq_len": 4}
+        http, "distill", {"env_steps": 400, "updates": 40, "batch_size": 16, "seq_len": 4}
     )
     j = wait(http, job_id)
     assert j["status"] == "succeeded", j["error"]
     mid = j["metrics"]["model_id"]
-    assert j["metrics"]["updates"] == 3 and j["metrics"]["env_steps"] >= 200
+    assert j["metrics"]["updates"] == 40 and j["metrics"]["env_steps"] >= 400
     m = http.get(f"/v1/models/{mid}").json()
     assert m["source"] == f"job:{job_id}" and not m["active"]
     assert m["manifest"]["metrics"]["value_set"] == "default"
+    assert m["manifest"]["training"]["base_model"] == "bundled"
+    # the world model was fitted: its weights moved and eq. 3's loss on the new data fell
+    from samil_core.agent import SamilAgent
+    from tests.conftest import REPO
+
+    base, _ = SamilAgent.load(REPO / "models/samil")
+    new, _ = SamilAgent.load(m["path"])
+    moved = [
+        k
+        for k, v in new.world_model.state_dict().items()
+        if not (v == base.world_model.state_dict()[k]).all()
+    ]
+    assert moved, "distill changed no world-model weight"
+    assert new.joint.state_dict().keys() == base.joint.state_dict().keys()
+    assert all((v == base.joint.state_dict()[k]).all() for k, v in new.joint.state_dict().items())
+    first, last = j["metrics"]["loss_first"], j["metrics"]["loss_last"]
+    assert last["total"] < first["total"], (first, last)
     r = http.post(f"/v1/models/{mid}/activate")
     assert r.status_code == 200 and r.json()["loaded"]
     assert (

@@ -102,6 +102,7 @@ def run(ctx: Any) -> dict[str, Any]:
             seed=cfg["seed"],
             env_steps=int(base_manifest.env_steps) + fit["env_steps"],
             command=f"POST /v1/jobs distill {cfg}",
+            training={"base_model": base_id, "distill": dict(cfg), "values": texts},
             metrics={k: v for k, v in metrics.items() if k != "values"},
             notes=f"world model of {base_id} distilled on value set '{cfg['value_set']}': {texts}",
         ),

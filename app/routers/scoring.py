@@ -84,12 +84,13 @@ def plan(body: schemas.PlanRequest, rt: RuntimeDep) -> schemas.PlanResponse:
     ``defer_to_human`` and every candidate goal with visits, Q, prior, uncertainty, pruned."""
     rt.require_ready()
     t0 = time.perf_counter()
-    p, alignment = rt.plan(
+    p, alignment, _ = rt.plan(
         np.asarray(body.observation, np.float32),
         body.value_set,
         mode=body.mode,
         simulations=body.simulations,
         seed=body.seed,
+        planner=body.planner.overrides() if body.planner else None,
     )
     return schemas.PlanResponse(
         **plan_out(p).model_dump(),

@@ -45,7 +45,8 @@ def create_session(
     body: schemas.SessionCreate, rt: RuntimeDep, response: Response
 ) -> schemas.SessionOut:
     """Start an episode. Repeat each returned action ``action_repeat`` env steps."""
-    sess = rt.create_session(body.value_set, body.mode, body.simulations, body.seed)
+    planner = body.planner.overrides() if body.planner else None
+    sess = rt.create_session(body.value_set, body.mode, body.simulations, body.seed, planner)
     response.headers["Location"] = f"/v1/sessions/{sess.id}"
     return session_out(sess, rt)
 

@@ -1,0 +1,58 @@
+"""What produced a result file or a checkpoint: code version, command, library versions."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+
+def code_version() -> str:
+    """The git commit of this checkout (``+dirty`` with uncommitted changes), or ``unknown``."""
+    root = Path(__file__).parent
+    try:
+        head = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"],
+            cwd=root,
+            capture_output=True,
+            text=True,
+            timeout=5,
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=root,
+            capture_output=True,
+            text=True,
+            timeout=5,
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    if not head:
+        return "unknown"
+    return head + ("+dirty" if dirty else "")
+
+
+def command_line(argv: list[str] | None = None) -> str:
+    """The command that is running, as a person would type it (``python script.py args``)."""
+    args = sys.argv if argv is None else argv
+    return " ".join(["python", *args])
+
+
+def provenance(command: str | None = None, **configs: Any) -> dict[str, Any]:
+    """``{"commit", "command", "created", "versions", **configs}`` for a result file."""
+    import numpy
+    import torch
+
+    return {
+        "commit": code_version(),
+        "command": command or command_line(),
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "versions": {
+            "python": sys.version.split()[0],
+            "torch": torch.__version__,
+            "numpy": numpy.__version__,
+        },
+        **configs,
+    }
