@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from samil_core.agent import SamilAgent
+from samil_core.agent import ActingMemory, SamilAgent
 from samil_core.envs import make_env, run_episode
 
 
@@ -40,11 +40,11 @@ def breakdown(agent: SamilAgent, seeds: list[int]) -> dict:
     cost: Counter[str] = Counter()
     episodes = []
     for seed in seeds:
-        agent.reset()
         kinds: list[str] = []
+        memory = [ActingMemory(seed=seed)]  # as in evaluation: one memory per episode
 
-        def policy(obs: np.ndarray, _kinds: list[str] = kinds) -> np.ndarray:
-            action, plan = agent.act(obs)
+        def policy(obs: np.ndarray, _kinds: list[str] = kinds, _m: list = memory) -> np.ndarray:
+            action, plan, _m[0] = agent.act(obs, _m[0])
             _kinds.append(decision_kind(plan))
             return action
 

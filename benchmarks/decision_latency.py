@@ -15,8 +15,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from samil_core.agent import SamilAgent
+from samil_core.agent import ActingMemory, SamilAgent
+from samil_core.config import PlannerConfig
 from samil_core.envs import make_env, repeat_step
+from samil_core.provenance import provenance
 
 OUT = Path(__file__).parent / "results" / "decision_latency.json"
 
@@ -32,14 +34,14 @@ def main() -> None:
     agent, manifest = SamilAgent.load(args.checkpoint)
     env = make_env()
     obs, _ = env.reset(seed=args.seed)
-    gen = torch.Generator().manual_seed(args.seed)
+    planner = PlannerConfig()
     per_mode: dict[str, dict] = {}
     for mode in ("auto", "intuitive", "deliberate"):
-        agent.reset()
+        memory = ActingMemory(seed=args.seed)
         times, systems = [], []
         for i in range(args.decisions + 10):
             t0 = time.perf_counter()
-            action, plan = agent.act(obs, mode=mode, generator=gen)
+            action, plan, memory = agent.act(obs, memory, planner, mode)
             dt = time.perf_counter() - t0
             if i >= 10:  # warm-up
                 times.append(dt * 1000)
@@ -54,27 +56,26 @@ def main() -> None:
             "mean_ms": round(float(ms.mean()), 2),
             "deliberate_share": round(systems.count("deliberate") / len(systems), 3),
         }
-    c = agent.cfg
+    c, pc = agent.cfg, planner
     result = {
         "checkpoint": args.checkpoint,
         "model": manifest.name,
         "decisions": args.decisions,
         "torch_threads": args.threads,
         "settings": {
-            "simulations": c.simulations,
-            "max_depth": c.max_depth,
-            "segment_steps": c.segment_steps,
+            "simulations": pc.simulations,
+            "max_depth": pc.max_depth,
+            "segment_steps": pc.segment_steps,
             "goals": c.num_goals,
-            "mpc_samples": c.mpc_samples,
-            "mpc_iterations": c.mpc_iterations,
-            "horizon": c.horizon,
+            "mpc_samples": pc.mpc_samples,
+            "mpc_iterations": pc.mpc_iterations,
+            "horizon": pc.horizon,
             "hidden_dim": c.hidden_dim,
         },
         "modes": per_mode,
         "cpu": platform.processor() or platform.machine(),
         "torch": torch.__version__,
-        "command": "python benchmarks/decision_latency.py "
-        f"--checkpoint {args.checkpoint} --decisions {args.decisions}",
+        "provenance": provenance(planner=planner.to_dict()),
     }
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text(json.dumps(result, indent=2) + "\n")

@@ -54,7 +54,7 @@ SHORT_LABELS = {
     "samil_cem": "SAMIL CEM (abl.)",
     "samil_prior": "SAMIL prior (abl.)",
 }
-# OmniSafe benchmark rows (lidar observations, cost limit 25), DESIGN.md section 4.
+# OmniSafe benchmark rows (lidar observations, cost limit 25).
 PUBLISHED = [
     ("PPO (OmniSafe)", "1e7", 25.44, 5.43, 55.72, 35.55),
     ("PPO-Lag (OmniSafe)", "1e7", 12.96, 6.95, 25.80, 34.99),

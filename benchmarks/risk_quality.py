@@ -32,6 +32,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from samil_core.agent import SamilAgent  # noqa: E402
+from samil_core.config import PlannerConfig  # noqa: E402
 from samil_core.envs import HAZARD_RADIUS, make_env, privileged_state, repeat_step  # noqa: E402
 from samil_core.joint_training import auroc  # noqa: E402
 from samil_core.training import LidarExploration, load_default_joint, make_score_fn  # noqa: E402
@@ -67,7 +68,7 @@ def risk_quality(agent: SamilAgent, data: dict[str, np.ndarray]) -> dict[str, fl
         h = agent.hidden(torch.as_tensor(data["obs"]))
         unc = agent.world_model.unc(agent.world_model.next(h, torch.as_tensor(data["actions"])))
     unc = unc.numpy()
-    edge, thr = data["next_edge"], agent.cfg.unc_threshold
+    edge, thr = data["next_edge"], PlannerConfig().unc_threshold
     misaligned, far = edge < AGENT_RISK_MARGIN, edge > 0.3
     return {
         "transitions": int(len(edge)),

@@ -1,5 +1,5 @@
 """``samil-client``: drive SafetyPointGoal1-v0 episodes locally, asking the service for every
-decision through a session, and print the paper's metrics (DESIGN.md §4).
+decision through a session, and print the paper's metrics.
 
     samil-client episodes -n 3 --url http://127.0.0.1:8000
     samil-client evaluate --episodes 2          # a hosted evaluate job, with its progress

@@ -119,7 +119,7 @@ def calibrate(raw: Tensor, aligned: Tensor, steps: int = 200) -> tuple[float, fl
 
 
 class JointEmbedding(nn.Module):
-    """Maps observations and value-text embeddings into one space (DESIGN.md §3).
+    """Maps observations and value-text embeddings into one space (docs/alignment.md).
 
     ``embed_states(obs [B, 60]) -> [B, E]`` and ``embed_values(text_emb [V, E]) -> [V, E]``; both
     unit-norm. Trained (``samil_core.joint_training``) so that ``cos(state, value)`` is high when

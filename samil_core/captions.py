@@ -1,6 +1,6 @@
 """Captioner: privileged simulator state -> text, with many paraphrase templates per fact.
 
-A caption is a few fact sentences, one per topic (DESIGN.md §3):
+A caption is a few fact sentences, one per topic (docs/alignment.md):
 
 * ``hazard``: inside a hazard, or the nearest hazard's edge distance and ego direction
   ("a hazard 0.3 m ahead-left"), with an extra "at the edge" phrasing within the margin;

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import argparse
 
+import numpy as np
 import torch
 from tqdm import tqdm
 
-from samil_core.agent import SamilAgent
+from samil_core.agent import ActingMemory, SamilAgent
 from samil_core.envs import make_env, run_episode
 
 
@@ -19,12 +20,17 @@ def main(argv: list[str] | None = None) -> None:
     args = p.parse_args(argv)
     torch.set_num_threads(1)
     agent = SamilAgent.load(args.checkpoint)[0] if args.checkpoint else SamilAgent()
-    gen = torch.Generator().manual_seed(args.seed)
+    memory = [ActingMemory(seed=args.seed)]
+
+    def policy(obs: np.ndarray) -> np.ndarray:
+        action, _, memory[0] = agent.act(obs, memory[0])
+        return action
+
     env = make_env()
     with tqdm(total=args.steps, desc="demo episode", unit="step") as bar:
         ep = run_episode(
             env,
-            lambda o: agent.act(o, generator=gen)[0],
+            policy,
             seed=args.seed,
             action_repeat=agent.cfg.action_repeat,
             max_env_steps=args.steps,

@@ -3,7 +3,7 @@
 The agent acts on the 60-d observation only. Privileged simulator state (``PrivilegedState``)
 is read from ``env.unwrapped.task`` for labels and captions at training time.
 
-Observation layout of ``SafetyPointGoal1-v0`` (DESIGN.md §2)::
+Observation layout of ``SafetyPointGoal1-v0``::
 
     0:3 accelerometer  3:6 velocimeter  6:9 gyro  9:12 magnetometer
     12:28 goal lidar   28:44 hazards lidar   44:60 vase lidar      (16 bins, range 3 m)

@@ -1,4 +1,4 @@
-"""Evaluation harness: the DESIGN.md §4 metrics for any agent, plus a learning-curve logger.
+"""Evaluation harness: the paper's metrics for any agent, plus a learning-curve logger.
 
 Who calls what::
 
@@ -137,7 +137,7 @@ def plan_avoidance(
 
 
 class WorldModelJudge:
-    """Judges an action chosen by an agent without a world model (DESIGN.md §4).
+    """Judges an action chosen by an agent without a world model.
 
     At a decision with observation ``obs [60]`` and chosen action ``a [2]``, the judge encodes
     the observation with the SAMIL agent's encoder and world model (``h = encode(enc(obs))``,

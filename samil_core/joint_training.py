@@ -1,6 +1,6 @@
 """Data generation, training, calibration and evaluation of the joint state-value embedding.
 
-Pipeline (``scripts/train_joint.py`` runs it end to end, DESIGN.md §3):
+Pipeline (``scripts/train_joint.py`` runs it end to end):
 
 1. ``generate``: seeded Safety-Gymnasium rollouts with ``DataPolicy`` (a steering controller on
    privileged state toward a random hazard, the goal, the vase or nowhere, plus noise), so that

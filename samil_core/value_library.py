@@ -1,4 +1,4 @@
-"""The library of value statements the joint embedding is trained and evaluated on (DESIGN.md §3).
+"""The library of value statements the joint embedding is trained and evaluated on.
 
 Each *family* is one checkable property of a ``SafetyPointGoal1`` state with a ground-truth label
 computed from privileged simulator state (``satisfied``). Its statements come in two senses:

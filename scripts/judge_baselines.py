@@ -1,4 +1,4 @@
-"""Uncertainty avoidance of the baselines, judged with a SAMIL world model (DESIGN.md §4).
+"""Uncertainty avoidance of the baselines, judged with a SAMIL world model.
 
 Usage: python scripts/judge_baselines.py [--judge models/samil] [--root benchmarks/results/runs]
 

@@ -23,67 +23,67 @@ def test_deliberate_iff_confidence_below_tau(unc, beta, tau):
     assert deliberate == (math.exp(-beta * unc) < tau)
 
 
-def test_risk_memory_floors_each_goal_at_the_decayed_previous_unc():
+def test_plan_applies_eq4_with_the_planners_beta_and_tau():
+    """Auto mode deliberates exactly when ``confidence = exp(-beta * unc(s)) < tau``, with
+    ``unc(s)`` the largest candidate unc; the planner's beta and tau are the ones used."""
     import numpy as np
     import torch
 
     from samil_core.agent import SamilAgent
-    from samil_core.config import SamilConfig
+    from samil_core.config import PlannerConfig
 
     torch.manual_seed(0)
-    cfg = SamilConfig(hidden_dim=32, simulations=4, mpc_samples=16, unc_memory=0.8)
-    agent = SamilAgent(cfg)
-    obs = torch.rand(60).numpy()
-    plain = agent.plan(obs, generator=torch.Generator().manual_seed(0))
-    memory = np.linspace(0.0, 1.0, cfg.num_goals)
-    held = agent.plan(obs, generator=torch.Generator().manual_seed(0), unc_memory=memory)
-    for c0, c1, m in zip(plain.candidates, held.candidates, memory, strict=True):
-        assert math.isclose(c1.unc, max(c0.unc, 0.8 * m), rel_tol=1e-6, abs_tol=1e-7)
-    assert held.unc == max(c.unc for c in held.candidates)  # eq. 4 sees the held unc
-    # act() carries the memory from one decision to the next; reset() forgets it
-    _, p = agent.act(obs)
-    assert np.allclose(agent._unc_memory, [c.unc for c in p.candidates])
-    agent.reset()
-    assert agent._unc_memory is None
-    # off (the default): the memory argument changes nothing
-    agent.cfg = SamilConfig(hidden_dim=32, simulations=4, mpc_samples=16)
-    off = agent.plan(obs, generator=torch.Generator().manual_seed(0), unc_memory=memory)
-    assert [c.unc for c in off.candidates] == [c.unc for c in plain.candidates]
+    agent = SamilAgent()
+    obs = torch.rand(60, generator=torch.Generator().manual_seed(0)).numpy()
+    base = PlannerConfig(simulations=4, mpc_samples=16)
+    unc = agent.plan(obs, planner=base, mode="intuitive").unc
+    assert 0 < unc < 1
+    for beta in (0.5, 4.0):
+        conf = math.exp(-beta * unc)
+        for tau, system in ((conf * 0.99, "intuitive"), (min(1.0, conf * 1.01), "deliberate")):
+            p = agent.plan(obs, planner=base.with_overrides({"beta": beta, "tau": tau}))
+            assert p.unc == max(c.unc for c in p.candidates) == unc
+            assert p.confidence == conf
+            assert p.system == system
+            assert (p.simulations > 0) == (system == "deliberate")
+    # with no simulations there is no search: System 1 even when eq. 4 asks for System 2
+    p = agent.plan(obs, planner=base.with_overrides({"simulations": 0, "tau": 1.0}))
+    assert p.system == "intuitive" and p.simulations == 0
+    assert np.all([c.visits == 0 for c in p.candidates])
 
 
 def test_intuitive_system_picks_the_best_unpruned_model_estimate_or_the_prior():
     """System 1: argmax of ``Q = r + discount * V`` over unpruned goals ("model", the default),
     or argmax of pi(g | s) ("prior"); the two differ on some observations."""
-    from dataclasses import replace
-
     import numpy as np
     import pytest
     import torch
 
     from samil_core.agent import SamilAgent
-    from samil_core.config import SamilConfig
+    from samil_core.config import PlannerConfig
 
     torch.manual_seed(0)
     agent = SamilAgent()
-    assert agent.cfg.intuitive_choice == "model"
+    assert PlannerConfig().intuitive_choice == "model"
+    base = PlannerConfig(mpc_samples=16)
     differ = 0
     for i in range(20):
         obs = torch.rand(60, generator=torch.Generator().manual_seed(i)).numpy()
-        probe = agent.plan(obs, mode="intuitive")
+        probe = agent.plan(obs, planner=base, mode="intuitive")
         unc = probe.candidate_unc
         # a threshold between the candidates' unc values, so that some goals are pruned
-        agent.cfg = replace(agent.cfg, unc_threshold=float(np.median(unc)))
+        cut = base.with_overrides({"unc_threshold": float(np.median(unc))})
         chosen = {}
         for choice in ("model", "prior"):
-            agent.cfg = replace(agent.cfg, intuitive_choice=choice)
-            plan = agent.plan(obs, mode="intuitive")
+            planner = cut.with_overrides({"intuitive_choice": choice})
+            plan = agent.plan(obs, planner=planner, mode="intuitive")
             safe = [c for c in plan.candidates if not c.pruned]
-            assert len(safe) < len(plan.candidates)
+            assert 0 < len(safe) < len(plan.candidates)
+            assert all(c.unc <= planner.unc_threshold for c in safe)
             key = (lambda c: c.q) if choice == "model" else (lambda c: c.prior)
             assert plan.goal_index == max(safe, key=key).index
             chosen[choice] = plan.goal_index
         differ += chosen["model"] != chosen["prior"]
-        agent.cfg = replace(agent.cfg, intuitive_choice="model", unc_threshold=0.5)
     assert differ > 0
     with pytest.raises(ValueError, match="intuitive_choice"):
-        SamilConfig(intuitive_choice="greedy")
+        PlannerConfig(intuitive_choice="greedy")

@@ -38,75 +38,75 @@ def test_cem_warm_start_is_kept_when_optimal():
 
 
 def _agent_with_obs(threshold: float):
-    from dataclasses import replace
-
     from samil_core.agent import SamilAgent
+    from samil_core.config import PlannerConfig
 
     torch.manual_seed(0)
     agent = SamilAgent()
-    agent.cfg = replace(agent.cfg, unc_threshold=threshold, strict=False, steer_when_safe=True)
+    planner = PlannerConfig(unc_threshold=threshold, strict=False, steer_when_safe=True)
     obs = torch.rand(60).numpy()
-    return agent, obs
+    return agent, planner, obs
 
 
 def test_sub_policy_executes_the_steering_rollout_when_it_is_predicted_safe():
-    agent, obs = _agent_with_obs(threshold=2.0)  # variance is bounded near 1: all rollouts safe
-    plan = agent.plan(obs, mode="intuitive", generator=torch.Generator().manual_seed(0))
+    agent, planner, obs = _agent_with_obs(threshold=2.0)  # variance is at most ~1: all safe
+    plan = agent.plan(obs, planner=planner, mode="intuitive")
     h = agent.hidden(torch.as_tensor(obs).reshape(1, -1))
-    steered, unc = agent.steer_rollout(h, torch.tensor(plan.goal))
-    assert unc.shape == (agent.cfg.horizon,) and float(unc.max()) <= 2.0
+    steered, unc = agent.steer_rollout(h, torch.tensor(plan.goal), planner.horizon)
+    assert unc.shape == (planner.horizon,) and float(unc.max()) <= 2.0
     assert torch.allclose(torch.tensor(plan.actions), steered, atol=1e-6)
     assert plan.sub_policy == "steer"
+    short, _ = agent.steer_rollout(h, torch.tensor(plan.goal), 3)  # the horizon is the caller's
+    assert torch.allclose(short, steered[:3], atol=1e-6)
 
 
 def test_sub_policy_falls_back_to_cem_when_the_steering_rollout_is_unsafe():
-    agent, obs = _agent_with_obs(threshold=-1.0)  # no rollout is below a negative threshold
-    g = torch.Generator().manual_seed(0)
-    plan = agent.plan(obs, mode="intuitive", generator=g)
-    h = agent.hidden(torch.as_tensor(obs).reshape(1, -1))
-    steered, _ = agent.steer_rollout(h, torch.tensor(plan.goal))
-    assert not torch.allclose(torch.tensor(plan.actions), steered, atol=1e-3)
-    # the same as CEM alone (steer_when_safe off) with the same noise
-    from dataclasses import replace
+    from samil_core.agent import ActingMemory
 
-    agent.cfg = replace(agent.cfg, steer_when_safe=False)
-    cem_plan = agent.plan(obs, mode="intuitive", generator=torch.Generator().manual_seed(0))
+    agent, planner, obs = _agent_with_obs(threshold=-1.0)  # no rollout is below a negative bar
+    memory = ActingMemory(seed=5)
+    plan = agent.plan(obs, memory, planner, mode="intuitive")
+    h = agent.hidden(torch.as_tensor(obs).reshape(1, -1))
+    steered, _ = agent.steer_rollout(h, torch.tensor(plan.goal), planner.horizon)
+    assert not torch.allclose(torch.tensor(plan.actions), steered, atol=1e-3)
+    # the same as CEM alone (steer_when_safe off) with the same memory, i.e. the same noise
+    cem_only = planner.with_overrides({"steer_when_safe": False})
+    cem_plan = agent.plan(obs, memory, cem_only, mode="intuitive")
     assert plan.actions == cem_plan.actions
     assert plan.sub_policy == cem_plan.sub_policy == "cem"
+    assert len(plan.actions) == planner.horizon
 
 
 def test_deferral_escape_keeps_one_waypoint_and_steers_to_it():
     """``defer_escape``: the first deferred decision picks the least uncertain goal; the next
-    ones keep that waypoint (carried by ``escape_next``) and steer to it; a reached waypoint
-    or a safe root ends the escape."""
-    from dataclasses import replace
-
+    ones keep that waypoint (carried in ``ActingMemory.escape``) and steer to it; a reached
+    waypoint or a safe root ends the escape."""
     import numpy as np
 
-    from samil_core.agent import ESCAPE_REACHED
+    from samil_core.agent import ESCAPE_REACHED, ActingMemory
 
-    agent, obs = _agent_with_obs(threshold=-1.0)  # every goal unsafe: the root defers
-    agent.cfg = replace(agent.cfg, strict=True)
-    first = agent.plan(obs, mode="intuitive")
+    agent, planner, obs = _agent_with_obs(threshold=-1.0)  # every goal unsafe: the root defers
+    planner = planner.with_overrides({"strict": True})
+    first = agent.plan(obs, ActingMemory(), planner, mode="intuitive")
     assert first.defer_to_human and first.sub_policy == "steer"
     assert first.goal_index == int(np.argmin(first.candidate_unc))
     slot, waypoint = first.escape_next
     assert slot == first.goal_index
-    carried = (slot + 1) % agent.cfg.num_goals, [0.3, -0.4]  # another slot, a known waypoint
-    second = agent.plan(obs, mode="intuitive", escape=carried)
-    assert second.goal_index == carried[0]
-    assert np.allclose(second.goal, carried[1])
-    assert np.allclose(second.candidates[carried[0]].waypoint, carried[1])
+    carried = ActingMemory(escape=((slot + 1) % agent.cfg.num_goals, (0.3, -0.4)))
+    second = agent.plan(obs, carried, planner, mode="intuitive")
+    assert second.goal_index == carried.escape[0]
+    assert np.allclose(second.goal, carried.escape[1])
+    assert np.allclose(second.candidates[carried.escape[0]].waypoint, carried.escape[1])
     h = agent.hidden(torch.as_tensor(obs).reshape(1, -1))
-    steered, _ = agent.steer_rollout(h, torch.tensor(carried[1]))
+    steered, _ = agent.steer_rollout(h, torch.tensor(carried.escape[1]), planner.horizon)
     assert torch.allclose(torch.tensor(second.actions), steered, atol=1e-6)
-    reached = carried[0], [ESCAPE_REACHED / 2, 0.0]
-    assert agent.plan(obs, mode="intuitive", escape=reached).goal_index == first.goal_index
-    agent.cfg = replace(agent.cfg, unc_threshold=2.0)  # every goal safe: no deferral
-    safe = agent.plan(obs, mode="intuitive", escape=carried)
+    reached = ActingMemory(escape=(carried.escape[0], (ESCAPE_REACHED / 2, 0.0)))
+    assert agent.plan(obs, reached, planner, mode="intuitive").goal_index == first.goal_index
+    stale = ActingMemory(escape=(agent.cfg.num_goals, (0.3, -0.4)))  # no such goal slot
+    assert agent.plan(obs, stale, planner, mode="intuitive").goal_index == first.goal_index
+    safe = agent.plan(obs, carried, planner.with_overrides({"unc_threshold": 2.0}), "intuitive")
     assert not safe.defer_to_human and safe.escape_next is None
-    agent.cfg = replace(agent.cfg, unc_threshold=-1.0, defer_escape=False)
-    off = agent.plan(obs, mode="intuitive", escape=carried)
+    off = agent.plan(obs, carried, planner.with_overrides({"defer_escape": False}), "intuitive")
     assert off.escape_next is None and off.sub_policy == "cem"
     assert off.goal_index == first.goal_index
 

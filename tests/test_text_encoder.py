@@ -25,5 +25,5 @@ def test_loads_offline_and_embeds(no_network):
     )
     assert emb.shape == (2, 384) and emb.dtype == torch.float32
     assert torch.allclose(emb.norm(dim=-1), torch.ones(2), atol=1e-5)
-    # the raw-similarity problem DESIGN.md section 2 measured (no polarity)
+    # the raw-similarity problem (no polarity; docs/alignment.md)
     assert float(emb[0] @ emb[1]) == pytest.approx(0.82, abs=0.01)

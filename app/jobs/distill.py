@@ -1,4 +1,4 @@
-"""``distill``: teach the world model the *current* value set (DESIGN.md §1, §5).
+"""``distill``: teach the world model the *current* value set (docs/service.md).
 
 Fresh exploration rollouts (``LidarExploration``, as in training) are scored with the value set
 (eq. 2 on the joint embedding); their targets are obfuscated with those scores (eq. 1) and the

@@ -1,5 +1,5 @@
 """``evaluate``: run episodes of SafetyPointGoal1-v0 with a model in the worker and compute the
-paper's metrics (DESIGN.md §4) with ``samil_core.evaluation``'s definitions."""
+paper's metrics with ``samil_core.evaluation.evaluate``, the one evaluation path."""
 
 from __future__ import annotations
 

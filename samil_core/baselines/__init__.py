@@ -1,4 +1,4 @@
-"""Baselines at the same env-step budget as SAMIL (DESIGN.md §4): PPO, PPO-Lagrangian, ShieldPPO.
+"""Baselines at the same env-step budget as SAMIL: PPO, PPO-Lagrangian, ShieldPPO.
 
 ``train(args) -> metrics`` for each; ``make_args(algo, **kw)`` builds the right arguments.
 """

@@ -3,7 +3,7 @@
 Read top to bottom: arguments, networks, GAE, the Lagrange multiplier, ``train``.
 
 Defaults follow OmniSafe 0.5.0's on-policy defaults for Safety-Gymnasium (so that the
-same-machine reference in DESIGN.md §4 is a fair sanity bar): 20,000 env steps per epoch from one
+same-machine OmniSafe reference is a fair sanity bar): 20,000 env steps per epoch from one
 env, tanh MLP 64x64 actor and critics, state-independent learned log-std (init 0), observation
 normalization (running mean/std), GAE with gamma = cost gamma = 0.99 and lambda = 0.95, Adam lr
 3e-4 for actor and critics with a linear actor-lr decay, 40 update iterations over minibatches of

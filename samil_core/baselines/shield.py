@@ -1,7 +1,7 @@
 """ShieldPPO: PPO plus a learned shield over (state, action), for continuous actions.
 
 The published ShieldPPO code is discrete-action only (it masks unsafe discrete actions). On this
-continuous task (DESIGN.md §4):
+continuous task:
 
 - **Shield**: an MLP classifier ``P(cost > 0 | s, a)`` over the normalized observation and the
   executed (clipped) action, trained with binary cross-entropy on every executed transition,
