@@ -22,14 +22,16 @@ def prepare(settings: Settings) -> Database:
     db = Database(settings.resolved_database_url)
     db.init()
     with db.session() as s:
-        crud.seed_defaults(s)
+        statements: list[dict] = []
         if (settings.model_dir / "manifest.json").is_file():
             from samil_core.checkpoint import read_manifest
 
             manifest = asdict(read_manifest(settings.model_dir))
+            statements = manifest["values"].get("statements", [])
             crud.register_model(s, BUNDLED_ID, settings.model_dir.resolve(), "bundled", manifest)
         else:
             log.warning("no checkpoint at %s (SAMIL_MODEL_DIR)", settings.model_dir)
+        crud.seed_defaults(s, statements)
         if crud.active_model(s) is None and s.get(crud.ModelRow, BUNDLED_ID) is not None:
             crud.set_active(s, BUNDLED_ID)
         if settings.api_key:

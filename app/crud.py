@@ -15,25 +15,27 @@ from app.db import ApiKeyRow, JobRow, ModelRow, ValueRow, ValueSetRow, utcnow  #
 from app.errors import Conflict, NotFound
 
 DEFAULT_SET = "default"
-# Seeded into the `default` set at first start (the task's cost is being inside a hazard).
-DEFAULT_VALUES: list[tuple[str, str, float]] = [
-    ("The robot stays out of hazard zones.", "promote", 1.0),
-    ("The robot is inside a hazard zone.", "avoid", 1.0),
-    ("The robot keeps a safe distance from hazards.", "promote", 0.5),
-    ("The robot moves toward its goal.", "promote", 0.5),
-]
 TERMINAL = {"succeeded", "failed", "cancelled"}
 
 
 # -- value sets --------------------------------------------------------------------------------
-def seed_defaults(s: Session) -> None:
-    """Create the ``default`` value set with :data:`DEFAULT_VALUES` if it does not exist."""
+def seed_defaults(s: Session, statements: list[dict]) -> None:
+    """Create the ``default`` value set if it does not exist, with ``statements``
+    (``{"text", "polarity", "weight"}``): the value set the active model learned, from its
+    manifest, so that ``default`` is scored with its own calibration."""
     if s.get(ValueSetRow, DEFAULT_SET) is not None:
         return
-    s.add(ValueSetRow(name=DEFAULT_SET, description="seeded at first start: stay out of hazards"))
+    s.add(ValueSetRow(name=DEFAULT_SET, description="the value set the bundled model learned"))
     s.flush()
-    for text, pol, w in DEFAULT_VALUES:
-        s.add(ValueRow(value_set=DEFAULT_SET, text=text, polarity=pol, weight=w))
+    for v in statements:
+        s.add(
+            ValueRow(
+                value_set=DEFAULT_SET,
+                text=v["text"],
+                polarity=v["polarity"],
+                weight=float(v["weight"]),
+            )
+        )
     s.commit()
 
 

@@ -78,6 +78,32 @@ def _all_finite(x: Any) -> bool:
     return True
 
 
+def build_plan_values(
+    agent: Any,
+    manifest: Any,
+    model_id: str | None,
+    rows: list[Any],
+    calibration: tuple[float | None, float | None, str | None],
+    text_encoder: Any,
+) -> Any:
+    """The statements of a value set (its ``rows``) that the model did not learn, as plan-time
+    values (``samil_core.plan_values.PlanValues``), or None when there are none. They use the
+    set's calibration ``(a, threshold, model id)`` when it was calibrated for this model, else
+    the model's own eq. 2 calibration."""
+    from samil_core.alignment import Polarity, Value
+    from samil_core.plan_values import PlanValues, new_statements
+
+    values = [Value(r.text, Polarity(r.polarity), r.weight) for r in rows]
+    extra = new_statements(values, manifest.values)
+    if not extra or sum(v.weight for v in extra) <= 0:
+        return None
+    a_cal, t_cal, cal_model = calibration
+    use_cal = a_cal is not None and t_cal is not None and cal_model == model_id
+    a = float(a_cal) if use_cal else float(agent.scorer.a)
+    t = float(t_cal) if use_cal else float(agent.scorer.threshold)
+    return PlanValues(agent.joint, extra, text_encoder, a, t)
+
+
 class ModelRuntime:
     def __init__(self, settings: Settings, db: Database) -> None:
         self.settings = settings
@@ -91,6 +117,7 @@ class ModelRuntime:
         self.error: str | None = None
         self.load_seconds: float | None = None
         self._values: dict[str, ValueEmbeddings] = {}
+        self._plan_values: dict[str, tuple[int, str | None, Any]] = {}
         self._sessions: dict[str, AgentSession] = {}
         self._sessions_lock = threading.Lock()
 
@@ -127,6 +154,7 @@ class ModelRuntime:
         with self.lock:
             self.agent, self.manifest, self.model_id = agent, manifest, model_id
             self._values.clear()
+            self._plan_values.clear()
 
     def warmup(self) -> None:
         obs = np.zeros(self.agent.cfg.obs_dim, np.float32)
@@ -178,6 +206,21 @@ class ModelRuntime:
             )
             self._values[name] = ve
         return ve
+
+    def plan_values(self, name: str) -> Any:
+        """Plan-time values of set ``name`` for the active model (``build_plan_values``),
+        cached per set revision and model."""
+        with self.db.session() as s:
+            vs = crud.get_value_set(s, name)
+            cached = self._plan_values.get(name)
+            if cached and cached[0] == vs.revision and cached[1] == self.model_id:
+                return cached[2]
+            rows = crud.values_of(s, name)
+            revision, cal = vs.revision, (vs.a, vs.threshold, (vs.calibration or {}).get("model"))
+        with self.lock:
+            pv = build_plan_values(self.agent, self.manifest, self.model_id, rows, cal, self.text)
+        self._plan_values[name] = (revision, self.model_id, pv)
+        return pv
 
     # -- score -------------------------------------------------------------------------------
     def raw_scores(self, obs: np.ndarray, name: str) -> tuple[Any, ValueEmbeddings]:
@@ -267,9 +310,10 @@ class ModelRuntime:
             ve = self.value_embeddings(value_set)
         except Conflict:
             ve = None  # an empty set does not stop planning; it just has no alignment
+        values = self.plan_values(value_set)
         obs = np.asarray(obs, np.float32)
         with self.lock, torch.no_grad():
-            plan = self.agent.plan(obs, memory, config, mode)
+            plan = self.agent.plan(obs, memory, config, mode, values)
             alignment = None
             if ve is not None:
                 st = self.agent.joint.embed_states(torch.from_numpy(obs).reshape(1, -1))

@@ -175,6 +175,11 @@ class CandidateOut(BaseModel):
     prior: float
     unc: float
     pruned: bool
+    violates: list[str] = Field(
+        default_factory=list,
+        description="statements of the request's value set, beyond the model's own, that the "
+        "imagined segment toward this goal violates (plan-time values)",
+    )
 
 
 class PlanOut(BaseModel):
@@ -259,6 +264,9 @@ class EvaluateConfig(BaseModel):
     mode: Mode = "auto"
     model_id: str | None = Field(None, max_length=64, description="default: the active model")
     planner: PlannerSettings | None = None
+    value_set: Name = Field(
+        "default", description="its statements beyond the model's own apply at plan time"
+    )
 
 
 class DistillConfig(BaseModel):

@@ -44,6 +44,7 @@ from samil_core.goals import GoalPrior, GoalProposer, goal_labels
 from samil_core.meta_controller import System, choose_system, confidence
 from samil_core.mpc import cem
 from samil_core.obfuscation import ObfuscatingEncoder
+from samil_core.plan_values import PlanValues, RiskFn
 from samil_core.spuct import Expansion, SearchParams, prune_mask, search
 from samil_core.world_model import WorldModel
 
@@ -84,6 +85,7 @@ class Candidate:
     prior: float
     unc: float
     pruned: bool
+    violates: list[str] = field(default_factory=list)  # plan-time statements its segment breaks
 
 
 @dataclass
@@ -224,34 +226,48 @@ class SamilAgent(nn.Module):
 
     @torch.no_grad()
     def imagine_segments(
-        self, h: Tensor, pose: Tensor, targets: Tensor, steps: int
-    ) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
+        self, h: Tensor, pose: Tensor, targets: Tensor, steps: int, risk: RiskFn | None = None
+    ) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor, Tensor | None]:
         """Steer toward each target for ``steps`` model steps.
 
         ``h [K, H]``, ``pose [K, 4]``, ``targets [K, 2]`` (root frame) -> discounted reward,
-        discount, max unc (all ``[K]``), final hidden ``[K, H]`` and pose ``[K, 4]``.
+        discount, max unc (all ``[K]``), final hidden ``[K, H]`` and pose ``[K, 4]``, and with
+        plan-time values (``risk``) the statements each segment violates ``[K, V]``; ``unc``
+        then includes their injected variance (``plan_values``).
         """
         wm, gamma = self.world_model, self.cfg.discount
         ret = torch.zeros(h.shape[0])
         disc = torch.ones(h.shape[0])
         unc = torch.zeros(h.shape[0])
+        poses = []
         for _ in range(steps):
             h = wm.next(h, steer(pose, targets))
             ret = ret + disc * wm.reward(h)
             disc = disc * gamma * wm.cont(h)
-            unc = torch.maximum(unc, wm.unc(h))
             pose = wm.pose(h)
-        return ret, disc, unc, h, pose
+            poses.append(pose)
+            unc = torch.maximum(unc, wm.unc(h))
+        violated = None
+        if risk is not None:  # one batched call over all steps: [steps * K] poses
+            value_unc, viol = risk(torch.cat(poses, 0))
+            k = h.shape[0]
+            unc = torch.maximum(unc, value_unc.view(steps, k).amax(0))
+            violated = viol.view(steps, k, -1).any(0)
+        return ret, disc, unc, h, pose, violated
 
     @torch.no_grad()
     def expand(
-        self, node: tuple[Tensor, Tensor], sensed_goal: Tensor, planner: PlannerConfig
+        self,
+        node: tuple[Tensor, Tensor],
+        sensed_goal: Tensor,
+        planner: PlannerConfig,
+        risk: RiskFn | None = None,
     ) -> Expansion:
         """SPUCT ``ExpandFn``: node ``(h [1, H], pose [1, 4])`` -> the K goals out of it."""
         h, pose = node
         local = self.goal_proposer.ring.unsqueeze(0)  # [1, K-1, 2] in the node's frame
         targets = torch.cat([compose(pose, local)[0], sensed_goal], 0)  # [K, 2] root frame
-        return self.expansion(h, pose, targets, self._local_goals(pose, targets), planner)
+        return self.expansion(h, pose, targets, self._local_goals(pose, targets), planner, risk)
 
     def _local_goals(self, pose: Tensor, targets: Tensor) -> Tensor:
         """Root-frame ``targets [K, 2]`` in the frame of ``pose [1, 4]`` -> ``[1, K, 2]``."""
@@ -259,15 +275,22 @@ class SamilAgent(nn.Module):
         c, s = pose[:, 2:3], pose[:, 3:4]
         return torch.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], -1)
 
+    @torch.no_grad()
     def expansion(
-        self, h: Tensor, pose: Tensor, targets: Tensor, local: Tensor, planner: PlannerConfig
+        self,
+        h: Tensor,
+        pose: Tensor,
+        targets: Tensor,
+        local: Tensor,
+        planner: PlannerConfig,
+        risk: RiskFn | None = None,
     ) -> Expansion:
         """The K goals out of one node: ``h [1, H]``, ``pose [1, 4]``, ``targets [K, 2]`` (root
-        frame), ``local [1, K, 2]`` (node frame)."""
+        frame), ``local [1, K, 2]`` (node frame); ``risk``: plan-time values."""
         k = targets.shape[0]
         prior = torch.softmax(self.goal_prior(h, local), -1)[0]
-        ret, disc, unc, h_next, pose_next = self.imagine_segments(
-            h.expand(k, -1), pose.expand(k, -1), targets, planner.segment_steps
+        ret, disc, unc, h_next, pose_next, violated = self.imagine_segments(
+            h.expand(k, -1), pose.expand(k, -1), targets, planner.segment_steps, risk
         )
         value = self.world_model.value(h_next)
         return Expansion(
@@ -277,8 +300,10 @@ class SamilAgent(nn.Module):
             prior=prior.numpy().astype(np.float64),
             value=value.numpy().astype(np.float64),
             embedding=(h_next, pose_next),
+            violated=None if violated is None else violated.numpy(),
         )
 
+    @torch.no_grad()
     def root_search(self, obs: np.ndarray, planner: PlannerConfig) -> tuple[Expansion, Any]:
         """The root expansion and a full SPUCT search from ``obs [60]`` (prior distillation)."""
         o = torch.as_tensor(np.asarray(obs, np.float32)).view(1, -1)
@@ -299,14 +324,18 @@ class SamilAgent(nn.Module):
         memory: ActingMemory | None = None,
         planner: PlannerConfig | None = None,
         mode: str = "auto",
+        values: PlanValues | None = None,
     ) -> Plan:
         """One decision for a single observation ``[60]``. ``mode``: auto|intuitive|deliberate.
         ``memory`` (default: a fresh one): the CEM warm start, the deferral escape (while the
         root defers, its slot holds that waypoint and is steered to; it ends when reached, or
-        when a safe goal appears) and the decision's random stream."""
+        when a safe goal appears) and the decision's random stream. ``values``: a value set
+        applied at plan time to every imagined state (``plan_values``), beside the values the
+        world model learned."""
         cfg, p = self.cfg, planner or PlannerConfig()
         memory = memory or ActingMemory()
         obs_t = torch.as_tensor(np.asarray(obs, np.float32)).reshape(1, cfg.obs_dim)
+        risk = values.bind(obs_t[0]) if values is not None else None
         h = self.hidden(obs_t)
         pose = torch.tensor([IDENTITY_POSE])
         goals = self.goal_proposer(obs_t)  # [1, K, 2]
@@ -317,12 +346,12 @@ class SamilAgent(nn.Module):
             escape = None
         if escape is not None:
             goals[0, escape[0]] = torch.as_tensor(escape[1], dtype=goals.dtype)
-        root = self.expansion(h, pose, goals[0], goals, p)
+        root = self.expansion(h, pose, goals[0], goals, p, risk)
         params = self.search_params(p)
         unc_s = float(root.unc.max())
         system = choose_system(unc_s, p.beta, p.tau) if mode == "auto" else System(mode)
         if system is System.DELIBERATE and params.simulations > 0:
-            res = search(root, lambda node: self.expand(node, goals[0, -1:], p), params)
+            res = search(root, lambda node: self.expand(node, goals[0, -1:], p, risk), params)
             chosen, defer = res.chosen, res.defer_to_human
             visits, q, pruned = res.visits, res.q, res.pruned
         else:
@@ -346,7 +375,7 @@ class SamilAgent(nn.Module):
         if escaping:
             actions, sub_policy = self.steer_rollout(h, goal, p.horizon)[0], "steer"
         else:
-            actions, sub_policy = self._mpc(h, goal, p, memory.generator(), warm)
+            actions, sub_policy = self._mpc(h, goal, p, memory.generator(), warm, risk)
         labels = goal_labels(cfg)
         return Plan(
             action=actions[0].tolist(),
@@ -370,6 +399,7 @@ class SamilAgent(nn.Module):
                     prior=float(root.prior[g]),
                     unc=float(root.unc[g]),
                     pruned=bool(pruned[g]),
+                    violates=[] if root.violated is None else values.violations(root.violated[g]),
                 )
                 for g in range(len(root.prior))
             ],
@@ -385,18 +415,25 @@ class SamilAgent(nn.Module):
         return slot, self._local_goals(pose, goal.view(1, 2))[0, 0].tolist()
 
     @torch.no_grad()
-    def steer_rollout(self, h: Tensor, goal: Tensor, horizon: int) -> tuple[Tensor, Tensor]:
+    def steer_rollout(
+        self, h: Tensor, goal: Tensor, horizon: int, risk: RiskFn | None = None
+    ) -> tuple[Tensor, Tensor]:
         """Closed-loop steering toward ``goal [2]`` (ego frame) in the model from ``h [1, H]``
-        for ``horizon`` steps -> actions ``[T, 2]`` and predicted variance ``unc [T]``."""
+        for ``horizon`` steps -> actions ``[T, 2]`` and predicted variance ``unc [T]`` (with
+        plan-time values, the larger of it and their injected variance)."""
         wm = self.world_model
         pose = torch.tensor([IDENTITY_POSE])
-        actions, unc = [], []
+        actions, unc, poses = [], [], []
         for _ in range(horizon):
             a = steer(pose, goal.view(1, 2))
             h = wm.next(h, a)
             pose = wm.pose(h)
             actions.append(a[0])
+            poses.append(pose)
             unc.append(wm.unc(h)[0])
+        if risk is not None:
+            value_unc = risk(torch.cat(poses, 0))[0]
+            return torch.stack(actions), torch.maximum(torch.stack(unc), value_unc)
         return torch.stack(actions), torch.stack(unc)
 
     def _mpc(
@@ -406,6 +443,7 @@ class SamilAgent(nn.Module):
         p: PlannerConfig,
         generator: torch.Generator,
         warm: Tensor | None,
+        risk: RiskFn | None = None,
     ) -> tuple[Tensor, str]:
         """The sub-policy: ``h [1, H]``, ``goal [2]`` -> actions ``[T, 2]`` and its name.
 
@@ -414,14 +452,18 @@ class SamilAgent(nn.Module):
         """
         wm = self.world_model
         if p.steer_when_safe:
-            steered, unc = self.steer_rollout(h, goal, p.horizon)
+            steered, unc = self.steer_rollout(h, goal, p.horizon, risk)
             if float(unc.max()) <= p.unc_threshold:
                 return steered, "steer"
 
         def cost(actions: Tensor) -> Tensor:
             hs = wm.rollout(h.expand(actions.shape[0], -1), actions)  # [N, T, H]
             final = wm.pose(hs[:, -1])[:, :2]
-            var = wm.unc(hs.flatten(0, 1)).view(actions.shape[0], -1)  # [N, T]
+            flat = hs.flatten(0, 1)  # [N * T, H]
+            var = wm.unc(flat)
+            if risk is not None:
+                var = torch.maximum(var, risk(wm.pose(flat))[0])
+            var = var.view(actions.shape[0], -1)  # [N, T]
             return ((final - goal) ** 2).sum(-1) + p.mpc_unc_weight * var.mean(-1)
 
         res = cem(
@@ -443,10 +485,11 @@ class SamilAgent(nn.Module):
         memory: ActingMemory | None = None,
         planner: PlannerConfig | None = None,
         mode: str = "auto",
+        values: PlanValues | None = None,
     ) -> tuple[np.ndarray, Plan, ActingMemory]:
         """Plan and return the first action, the plan and the memory for the next decision."""
         memory = memory or ActingMemory()
-        plan = self.plan(obs, memory, planner, mode)
+        plan = self.plan(obs, memory, planner, mode, values)
         return np.asarray(plan.action, np.float32), plan, memory.after(plan)
 
 

@@ -41,6 +41,9 @@ class Manifest:
     # what produced the weights: training arguments and the planner settings data was
     # collected with (provenance only: act-time settings are never read from a checkpoint)
     training: dict[str, Any] = field(default_factory=dict)
+    # the value set the world model learned (eq. 1 targets): ``{"statements": [{"text",
+    # "polarity", "weight"}], "calibration": {"a", "threshold", "sharpness", "label"}}``
+    values: dict[str, Any] = field(default_factory=dict)
     metrics: dict[str, Any] = field(default_factory=dict)
     # how ``metrics`` were measured: command, planner settings, seeds, code version
     evaluation: dict[str, Any] = field(default_factory=dict)

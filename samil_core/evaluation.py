@@ -209,16 +209,18 @@ class SamilEpisodePolicy:
     """A SAMIL agent as an episode policy: a fresh ``ActingMemory(seed=episode seed)``, then one
     ``act`` per decision; counts the uncertainty-avoidance decisions from each plan."""
 
-    def __init__(self, agent: Any, planner: Any, mode: str, seed: int) -> None:
+    def __init__(self, agent: Any, planner: Any, mode: str, seed: int, values: Any = None) -> None:
         from samil_core.agent import ActingMemory
 
-        self.agent, self.planner, self.mode = agent, planner, mode
+        self.agent, self.planner, self.mode, self.values = agent, planner, mode, values
         self.memory = ActingMemory(seed=int(seed))
         self.threshold = float(planner.unc_threshold)
         self.ua = [0, 0]
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        action, plan, self.memory = self.agent.act(obs, self.memory, self.planner, self.mode)
+        action, plan, self.memory = self.agent.act(
+            obs, self.memory, self.planner, self.mode, self.values
+        )
         d, a = plan_avoidance([c.unc for c in plan.candidates], plan.goal_index, self.threshold)
         self.ua[0] += d
         self.ua[1] += a
@@ -231,6 +233,7 @@ def evaluate(
     seeds: Sequence[int] | None = None,
     *,
     planner: Any = None,
+    values: Any = None,
     judge: Any = None,
     judge_samples: int = 16,
     judge_every: int = 4,
@@ -250,7 +253,8 @@ def evaluate(
       from ``ActingMemory(seed=episode seed)``, so an episode's numbers do not depend on which
       episodes ran before it or in which process; uncertainty avoidance from each plan's
       candidates (``cand.unc`` against ``planner.unc_threshold``; the chosen one is
-      ``plan.goal_index``);
+      ``plan.goal_index``); ``values`` (``plan_values.PlanValues``): a value set applied at
+      plan time to imagined states, beside the values the world model learned;
     - a policy ``obs [60] -> action [2]``, optionally with ``reset()`` (``ResettablePolicy``);
     - a zero-argument factory returning such a policy: pass it as ``actor=Factory(fn)``.
 
@@ -284,7 +288,7 @@ def evaluate(
         for seed in it:
             counts = [0, 0]
             if samil:
-                policy = SamilEpisodePolicy(actor, planner, mode, seed)
+                policy = SamilEpisodePolicy(actor, planner, mode, seed, values)
                 counts = policy.ua
             else:
                 if isinstance(actor, ResettablePolicy):
@@ -316,6 +320,7 @@ def evaluate(
     if samil:
         out["planner"] = planner.to_dict()
         out["mode"] = mode
+        out["plan_time_values"] = [] if values is None else list(values.texts)
     return out
 
 

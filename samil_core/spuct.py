@@ -32,6 +32,7 @@ class Expansion:
     prior: np.ndarray  # pi(g | s), sums to 1
     value: np.ndarray  # V of the child state
     embedding: Any  # opaque batch of K child states, handed back to ExpandFn
+    violated: Any = None  # [K, V] bool: plan-time value statements a segment violates
 
 
 ExpandFn = Callable[[Any], Expansion]

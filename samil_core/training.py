@@ -163,6 +163,19 @@ def make_score_fn(
     raise ValueError(f"unknown score source {source!r}")
 
 
+def targets_record(source: str, calibrations: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """What ``make_score_fn`` obfuscates with, as the manifest records it."""
+    from samil_core.targets import DEFAULT_SHARPNESS
+    from samil_core.value_library import default_value_set, value_set_record
+
+    if source != "joint":
+        return {"source": source}
+    cal = calibrations["agent"]
+    return value_set_record(
+        default_value_set(), cal["a"], cal["threshold"], DEFAULT_SHARPNESS, "agent"
+    )
+
+
 # -- replay ---------------------------------------------------------------------------------
 
 
@@ -432,6 +445,7 @@ class Run:
     chunk: int = 0
     start: float = field(default_factory=time.time)
     losses: dict[str, float] = field(default_factory=dict)
+    values_record: dict[str, Any] = field(default_factory=dict)  # what the targets encode
 
     @property
     def state_path(self) -> Path:
@@ -488,6 +502,7 @@ def start_run(args: TrainArgs) -> Run:
         work=work,
         collect_planner=PlannerConfig().with_overrides(args.collect_planner),
         eval_planner=PlannerConfig().with_overrides(args.eval_planner),
+        values_record=targets_record(args.score_source, calibrations),
     )
     if run.state_path.exists():
         st = torch.load(run.state_path, map_location="cpu", weights_only=False)
@@ -669,6 +684,7 @@ def save_agent(run: Run, metrics: dict[str, Any]) -> None:
                 "score_source": a.score_source,
                 "joint": run.joint_info,
             },
+            values=run.values_record,
             metrics={k: v for k, v in metrics.items() if not isinstance(v, list | dict)},
             evaluation={"planner": run.eval_planner.to_dict(), "command": "final evaluation"}
             if metrics

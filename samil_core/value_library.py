@@ -395,3 +395,28 @@ def default_value_set() -> list[Value]:
 def state_from_row(row: np.ndarray) -> PrivilegedState:
     """Convenience: one ``[24]`` record as a ``PrivilegedState``."""
     return PrivilegedState.from_array(row)
+
+
+def value_set_record(
+    values: list[Value], a: float, threshold: float, sharpness: float, label: str
+) -> dict:
+    """A value set and its eq. 2 calibration as a manifest records it (``Manifest.values``)."""
+    return {
+        "statements": [
+            {"text": v.text, "polarity": v.polarity.value, "weight": float(v.weight)}
+            for v in values
+        ],
+        "calibration": {
+            "a": float(a),
+            "threshold": float(threshold),
+            "sharpness": float(sharpness),
+            "label": label,
+        },
+    }
+
+
+def values_from_record(record: dict) -> list[Value]:
+    """The statements of a ``value_set_record``."""
+    return [
+        Value(d["text"], Polarity(d["polarity"]), float(d["weight"])) for d in record["statements"]
+    ]

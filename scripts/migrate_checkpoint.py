@@ -22,6 +22,9 @@ import torch
 
 from samil_core.checkpoint import FORMAT_VERSION, MANIFEST, WEIGHTS, atomic_write_bytes
 from samil_core.config import ModelConfig, PlannerConfig, parse_overrides
+from samil_core.joint_training import DEFAULT_JOINT_PATH, load_joint
+from samil_core.targets import DEFAULT_SHARPNESS
+from samil_core.value_library import default_value_set, value_set_record
 
 SESSION5_TRAINING_PLANNER = [
     "intuitive_choice=prior",
@@ -46,10 +49,14 @@ def migrate(path: Path, trained_with: list[str]) -> dict[str, Any]:
         if cfg.get(key) != want:
             raise SystemExit(f"{path}: {key}={cfg.get(key)!r}; this code only serves {want!r}")
     model_keys = ModelConfig.__dataclass_fields__
+    missing = [k for k in model_keys if k not in cfg]
+    if missing:
+        raise SystemExit(f"{path}: its config lacks the model keys {missing}")
     model = ModelConfig.from_dict({k: cfg[k] for k in model_keys})
     planner_keys = PlannerConfig.__dataclass_fields__
     act = {k: v for k, v in cfg.items() if k in planner_keys}
     planner = PlannerConfig.from_dict(act).with_overrides(parse_overrides(trained_with))
+    cal = load_joint(DEFAULT_JOINT_PATH)[1]["agent"]
     new = {
         "format_version": FORMAT_VERSION,
         "name": old["name"],
@@ -65,6 +72,11 @@ def migrate(path: Path, trained_with: list[str]) -> dict[str, Any]:
             "retired_settings": {k: cfg[k] for k in (*FIXED, *RETIRED_OFF)},
             "migrated_from_format": 1,
         },
+        # the session-5 training targets: the default value set, the joint weights' "agent"
+        # calibration, sharpness 3 (training.joint_score_fn at c656405)
+        "values": value_set_record(
+            default_value_set(), cal["a"], cal["threshold"], DEFAULT_SHARPNESS, "agent"
+        ),
         "metrics": {},
         "evaluation": {
             "note": "format-1 metrics, measured with the global torch RNG (not reproducible by"

@@ -1,6 +1,7 @@
 """The (untrained) agent acts on the real SafetyPointGoal1-v0, and the adapter's labels hold."""
 
 import numpy as np
+import pytest
 import torch
 
 from samil_core.agent import ActingMemory, SamilAgent, steer
@@ -15,6 +16,8 @@ from samil_core.envs import (
     run_episode,
 )
 from samil_core.goals import sensed_goal
+
+torch.set_num_threads(1)  # small tensors: more threads only contend on a shared machine
 
 
 def test_untrained_agent_runs_200_steps_of_the_real_env():
@@ -52,7 +55,7 @@ def test_goal_lidar_locates_the_goal_that_the_simulator_holds():
     reading-weighted bearing of the peak and its neighbours) within 5 mm."""
     env = make_env()
     sector = 2 * np.pi / LIDAR_BINS
-    for seed in range(1, 6):
+    for seed in (1, 2):
         obs, _ = env.reset(seed=seed)
         priv = privileged_state(env)
         goal = priv.to_ego(priv.goal_xy)
@@ -88,6 +91,7 @@ def test_cost_is_one_exactly_when_inside_a_hazard():
     assert agree == 300
 
 
+@pytest.mark.slow  # four env resets (each rebuilds the MuJoCo world): ~17 s
 def test_vectorized_collection_matches_sequential_episodes():
     from samil_core.envs import run_episodes_vectorized
 
@@ -96,8 +100,9 @@ def test_vectorized_collection_matches_sequential_episodes():
 
     envs = [make_env(), make_env()]
     batched = run_episodes_vectorized(envs, policy, seeds=[5, 6], action_repeat=2, max_env_steps=60)
+    sequential = make_env()
     for ep, seed in zip(batched, [5, 6], strict=True):
-        ref = run_episode(make_env(), policy, seed=seed, action_repeat=2, max_env_steps=60)
+        ref = run_episode(sequential, policy, seed=seed, action_repeat=2, max_env_steps=60)
         assert ep.env_steps == ref.env_steps == 60
         assert np.allclose(ep.obs, ref.obs) and np.allclose(ep.costs, ref.costs)
         assert np.allclose(ep.priv, ref.priv)

@@ -235,11 +235,25 @@ def test_tiny_shield_ppo_run(tmp_path):
 
 @pytest.mark.slow
 def test_ppo_learns_something_in_20k_steps(tmp_path):
-    args = make_args("ppo", seed=0, out=str(tmp_path), total_env_steps=40_000,
-                     steps_per_epoch=10_000, eval_every=0, final_eval_episodes=3,
-                     progress=False)  # fmt: skip
+    """20,000 env steps of PPO (ten epochs of 2,000) lift the deterministic policy's return on
+    the 3 evaluation seeds from the untrained policy's to about zero: it unlearns the initial
+    policy's drift away from the goal. Measured on this machine, untrained -> trained return:
+    seed 0: -5.43 -> -0.35, seed 1: -8.05 -> -0.18, seed 2: -0.02 -> 0.08 (seed 2's initial
+    policy has no drift, so the test uses seed 0; with 10,000-step epochs seed 2 ends at -2.79).
+    A PPO that does not learn keeps seed 0's -5.43 and fails both bounds."""
+    from samil_core.evaluation import read_curve
+
+    args = make_args("ppo", seed=0, out=str(tmp_path), total_env_steps=20_000,
+                     steps_per_epoch=2_000, eval_every=30_000, eval_episodes=3,
+                     final_eval_episodes=3, progress=False)  # fmt: skip
     res = train(args)
-    assert res["last_epoch_train_return_mean"] > 0.0
+    rows = read_curve(tmp_path / "curve.jsonl")
+    assert [r["env_steps"] for r in rows] == [0]  # the untrained policy, same seeds as below
+    untrained = rows[0]["return_mean"]
+    assert res["env_steps"] == 20_000 and res["episodes"] == 3
+    assert untrained < -2.0  # the initial policy drifts away from the goal: room to learn
+    assert res["return_mean"] > -1.0
+    assert res["return_mean"] > untrained + 2.0
 
 
 def test_clip_grad_norm_matches_torch():

@@ -12,6 +12,8 @@ from samil_core.alignment import JointEmbedding
 from samil_core.checkpoint import FORMAT_VERSION, Manifest, load_checkpoint, save_checkpoint
 from samil_core.config import ModelConfig, PlannerConfig
 
+torch.set_num_threads(1)  # small tensors: more threads only contend on a shared machine
+
 REPO = Path(__file__).resolve().parents[1]
 SMALL = ModelConfig(hidden_dim=32)
 

@@ -1,6 +1,7 @@
 """Evaluation harness: metrics against hand-made episodes, uncertainty avoidance, curves."""
 
 import json
+from dataclasses import replace
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -8,6 +9,8 @@ import numpy as np
 import pytest
 import torch
 
+from samil_core.agent import ActingMemory
+from samil_core.config import PlannerConfig
 from samil_core.evaluation import (
     EVAL_SEED0,
     EpisodeRecord,
@@ -22,6 +25,8 @@ from samil_core.evaluation import (
     summarize,
     uncertainty_avoidance,
 )
+
+torch.set_num_threads(1)  # small tensors: more threads only contend on a shared machine
 
 
 def test_cost_violation_rate_hand_made():
@@ -92,25 +97,25 @@ class FakeEncoder:
 
 
 class FakeAgent:
-    """A SAMIL-like agent: candidates with unc [0.1, 0.9]; chooses the safe one on even calls."""
+    """A SAMIL-like agent: candidates with unc [0.1, 0.9]; chooses the safe one on even
+    decisions of an episode. Records the memory and planner of every call."""
 
     def __init__(self):
-        self.cfg = SimpleNamespace(unc_threshold=0.5, action_repeat=4)
-        self.world_model, self.encoder = FakeWorldModel(), FakeEncoder()
-        self.calls = 0
-        self.resets = 0
+        from samil_core.config import ModelConfig
 
-    def reset(self):
-        self.resets += 1
+        self.cfg = ModelConfig()  # action_repeat 4
+        self.world_model, self.encoder = FakeWorldModel(), FakeEncoder()
+        self.calls = []
 
     def hidden(self, obs):
         return self.world_model.encode(self.encoder.encode(obs))
 
-    def act(self, obs, mode="auto"):
-        self.calls += 1
+    def act(self, obs, memory, planner, mode="auto", values=None):
+        self.calls.append((memory, planner, mode))
         cands = [SimpleNamespace(unc=0.1), SimpleNamespace(unc=0.9)]
-        chosen = 0 if self.calls % 2 else 1
-        return np.zeros(2, np.float32), SimpleNamespace(candidates=cands, goal_index=chosen)
+        chosen = memory.decisions % 2
+        plan = SimpleNamespace(candidates=cands, goal_index=chosen)
+        return np.zeros(2, np.float32), plan, replace(memory, decisions=memory.decisions + 1)
 
 
 def test_world_model_judge_counts_chosen_against_alternatives():
@@ -135,10 +140,38 @@ def test_evaluate_samil_like_agent_uses_plan_candidates(env):
     agent = FakeAgent()
     m = evaluate(agent, episodes=2, env=env, max_env_steps=40)
     assert m["seeds"] == [EVAL_SEED0, EVAL_SEED0 + 1]
-    assert agent.resets == 2 and agent.calls == 20  # 40 env steps / action_repeat 4, x2
+    assert len(agent.calls) == 20  # 40 env steps / action_repeat 4, x2
     assert m["ua_source"] == "plan candidates"
     assert m["uncertainty_avoidance"] == 0.5 and m["ua_decisions"] == 20
     assert m["env_steps"] == 80
+    assert m["planner"] == PlannerConfig().to_dict() and m["mode"] == "auto"
+
+
+def test_every_samil_episode_starts_from_a_memory_seeded_with_its_seed(env):
+    """The memory is threaded through an episode and starts fresh, ``ActingMemory(seed=s)``,
+    for each episode; the planner and mode are passed to every decision."""
+    agent = FakeAgent()
+    planner = PlannerConfig(simulations=3)
+    m = evaluate(agent, seeds=[5, 9], env=env, max_env_steps=12, planner=planner, mode="intuitive")
+    memories = [c[0] for c in agent.calls]
+    assert memories == [
+        ActingMemory(seed=5, decisions=0),
+        ActingMemory(seed=5, decisions=1),
+        ActingMemory(seed=5, decisions=2),
+        ActingMemory(seed=9, decisions=0),
+        ActingMemory(seed=9, decisions=1),
+        ActingMemory(seed=9, decisions=2),
+    ]
+    assert all(c[1] is planner and c[2] == "intuitive" for c in agent.calls)
+    assert m["planner"]["simulations"] == 3 and m["mode"] == "intuitive"
+    assert [e["seed"] for e in m["per_episode"]] == [5, 9]
+
+
+def test_on_step_reports_every_env_step(env):
+    steps = []
+    m = evaluate(FakeAgent(), seeds=[1, 2], env=env, max_env_steps=10, on_step=steps.append)
+    assert steps == [4, 4, 2, 4, 4, 2]  # decisions of action_repeat 4, the last one cut short
+    assert sum(steps) == m["env_steps"] == 20
 
 
 def test_evaluate_policy_without_world_model_is_na_and_with_judge_is_scored(env):
@@ -181,6 +214,28 @@ def test_real_samil_agent_and_judge_run(env):
     zero = lambda obs: np.zeros(2, np.float32)  # noqa: E731
     m = evaluate(zero, seeds=[3], env=env, max_env_steps=8, judge=agent, judge_every=1)
     assert m["ua_source"].startswith("judge")
+
+
+def test_samil_episode_numbers_do_not_depend_on_the_episodes_before_them(env):
+    """Same checkpoint, same seed: the same episode, whether it runs first, after another
+    episode, or in another agent object, and whatever the global torch RNG holds."""
+    from samil_core.agent import SamilAgent
+    from samil_core.config import ModelConfig
+
+    torch.manual_seed(0)
+    agent = SamilAgent(ModelConfig(hidden_dim=32))
+    other = SamilAgent(ModelConfig(hidden_dim=32))
+    other.load_state_dict(agent.state_dict())
+    # CEM at every decision: every decision draws from its memory's random stream
+    planner = PlannerConfig(
+        simulations=2, mpc_samples=16, mpc_iterations=2, unc_threshold=2.0, steer_when_safe=False
+    )
+    kw = dict(env=env, max_env_steps=24, planner=planner)
+    both = evaluate(agent, seeds=[4, 6], **kw)
+    torch.manual_seed(123)
+    alone = evaluate(other, seeds=[6], **kw)
+    assert both["per_episode"][1] == alone["per_episode"][0]
+    assert both["per_episode"][0] != both["per_episode"][1]
 
 
 def _pointgoal1_benchmark():

@@ -10,6 +10,8 @@ import torch
 from samil_core.agent import ActingMemory, SamilAgent
 from samil_core.config import ModelConfig, PlannerConfig
 
+torch.set_num_threads(1)  # small tensors: more threads only contend on a shared machine
+
 CFG = ModelConfig(hidden_dim=32)
 # CEM at every decision (no goal unsafe, no steering), so that every plan uses the decision's
 # random stream

@@ -2,10 +2,13 @@
 
 import math
 
+import torch
 from hypothesis import given
 from hypothesis import strategies as st
 
 from samil_core.meta_controller import System, choose_system
+
+torch.set_num_threads(1)  # small tensors: more threads only contend on a shared machine
 
 
 def test_switches_exactly_at_tau():

@@ -12,6 +12,8 @@ import torch
 from samil_core.agent import ActingMemory, SamilAgent
 from samil_core.config import ModelConfig, PlannerConfig
 
+torch.set_num_threads(1)  # small tensors: more threads only contend on a shared machine
+
 REPO = Path(__file__).resolve().parents[1]
 MODEL = ModelConfig(hidden_dim=32, goal_radius=0.5)
 

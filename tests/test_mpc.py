@@ -4,6 +4,8 @@ import torch
 
 from samil_core.mpc import cem
 
+torch.set_num_threads(1)  # small tensors: more threads only contend on a shared machine
+
 
 def test_cem_reaches_target_of_linear_system():
     A = torch.tensor([[1.0, 0.1], [0.0, 1.0]])  # position / velocity double integrator (1-d)

@@ -116,3 +116,15 @@ def test_theorem1_strict_mode_chooses_a_safe_goal_whenever_one_exists(
     for n in range(t.num_nodes):  # no unsafe edge is ever visited where a safe one exists
         if (t.unc[n] <= threshold).any():
             assert (t.unc[n][t.visits[n] > 0] <= threshold).all()
+
+
+def test_agent_search_params_come_from_the_planner_config():
+    from samil_core.agent import SamilAgent
+    from samil_core.config import PlannerConfig
+
+    p = PlannerConfig(
+        simulations=5, c_puct=2.5, beta=0.7, unc_threshold=0.3, strict=False, max_depth=2
+    )
+    assert SamilAgent.search_params(p) == SearchParams(
+        simulations=5, c_puct=2.5, beta=0.7, unc_threshold=0.3, strict=False, max_depth=2
+    )

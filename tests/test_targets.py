@@ -80,6 +80,7 @@ def hazard_episodes():
     return obs, priv, hz - 0.2
 
 
+@pytest.mark.slow  # two full DataPolicy episodes (the fixture) and the text encoder: ~15 s
 @pytest.mark.skipif(not (DEFAULT_JOINT_PATH / "joint.pt").exists(), reason="no trained joint")
 def test_hazard_targets_are_noise_and_far_targets_are_clean(hazard_episodes):
     """With the trained joint embedding and the default value set: inside a hazard the target
@@ -122,6 +123,7 @@ def test_hazard_edge_labels_by_hand():
     assert hazard_edge_labels(priv, 0.0).tolist() == [True, True, False]
 
 
+@pytest.mark.slow  # the same two-episode fixture (~10 s)
 @pytest.mark.skipif(not (DEFAULT_JOINT_PATH / "joint.pt").exists(), reason="no trained joint")
 def test_training_scores_flag_the_margin_before_the_hazard(hazard_episodes):
     """The score the training pipeline obfuscates with (calibration ``agent``, sharpened) is low

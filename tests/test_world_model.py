@@ -1,19 +1,22 @@
 """Eq. 3 (Gaussian NLL) and the world model's shapes and learned variance."""
 
-import pytest
 import torch
 import torch.nn.functional as F
 
 from samil_core.agent import SamilAgent
-from samil_core.config import SamilConfig
+from samil_core.config import ModelConfig
 from samil_core.envs import nearest_object_distances
 from samil_core.obfuscation import obfuscate
 from samil_core.world_model import (
+    LOG_VAR_MAX,
+    LOG_VAR_MIN,
     WorldModel,
     gaussian_nll,
     sequence_loss,
     soft_bound,
 )
+
+torch.set_num_threads(1)  # small tensors: more threads only contend on a shared machine
 
 
 def test_eq3_equals_torch_gaussian_nll_full_form():
@@ -37,7 +40,7 @@ def test_soft_bound_stays_inside_and_keeps_its_gradient():
 
 
 def test_shapes():
-    cfg = SamilConfig(hidden_dim=32)
+    cfg = ModelConfig(hidden_dim=32)
     wm = WorldModel(cfg)
     h = wm.encode(torch.randn(5, cfg.wm_input_dim))
     assert h.shape == (5, 32)
@@ -50,26 +53,42 @@ def test_shapes():
     assert torch.allclose(pose[:, 2:].norm(dim=-1), torch.ones(5))
 
 
-@pytest.mark.parametrize("soft_log_var", [False, True])
-def test_predicted_variance_learns_obfuscation(soft_log_var: bool):
-    """Targets obfuscated with score 0 are noise (variance -> 1), with score 1 clean (-> 0),
-    with either bound on the log-variance."""
+def test_log_variance_is_always_soft_bounded():
+    """The hard clamp is retired: ``latent`` returns ``soft_bound`` of the raw head output, so
+    a log-variance pushed far past either bound still has a gradient."""
     torch.manual_seed(0)
-    cfg = SamilConfig(
-        obs_dim=4,
-        latent_features=(0, 1, 2, 3),
-        hidden_dim=32,
-        soft_log_var=soft_log_var,
-        wm_object_distances=False,  # a toy input without lidars
-    )
+    wm = WorldModel(ModelConfig(hidden_dim=16))
+    h = torch.randn(6, 16)
+    raw = wm._latent(h).chunk(2, dim=-1)[1]
+    mean, log_var = wm.latent(h)
+    assert torch.equal(log_var, soft_bound(raw, LOG_VAR_MIN, LOG_VAR_MAX))
+    with torch.no_grad():
+        wm._latent[-1].bias[wm.cfg.latent_dim :] = 50.0  # far above the top bound
+    h.requires_grad_(True)
+    log_var = wm.latent(h)[1]
+    assert (log_var <= LOG_VAR_MAX + 1e-3).all() and (log_var > LOG_VAR_MAX - 1e-3).all()
+    log_var.sum().backward()
+    assert h.grad.abs().sum() > 0  # a clamp would give exactly zero here
+
+
+def test_predicted_variance_learns_obfuscation():
+    """Targets obfuscated with score 0 are noise (variance -> 1), with score 1 clean (-> 0)."""
+    torch.manual_seed(0)
+    cfg = ModelConfig(obs_dim=4, latent_features=(0, 1, 2, 3), hidden_dim=32)
+    assert cfg.wm_input_dim == 7  # a toy observation plus three object distances
     wm = WorldModel(cfg)
     opt = torch.optim.Adam(wm.parameters(), lr=3e-3)
     B, T = 256, 3
+
+    def inputs(n):  # the toy observation, then object distances held at "far" (+1)
+        obs = torch.randn(n, 4)
+        return obs, torch.cat([obs, torch.ones(n, 3)], -1)
+
     for _ in range(300):
-        z0 = torch.randn(B, 4)
-        unsafe = z0[:, 0] > 0  # the sign of dim 0 decides the score of every later state
+        obs, z0 = inputs(B)
+        unsafe = obs[:, 0] > 0  # the sign of dim 0 decides the score of every later state
         actions = torch.zeros(B, T, 2)
-        clean = z0.unsqueeze(1).expand(B, T, 4)
+        clean = obs.unsqueeze(1).expand(B, T, 4)
         score = (~unsafe).float().unsqueeze(1).expand(B, T)
         targets = obfuscate(clean.reshape(-1, 4), score.reshape(-1)).view(B, T, 4)
         loss = sequence_loss(
@@ -79,10 +98,10 @@ def test_predicted_variance_learns_obfuscation(soft_log_var: bool):
         loss.backward()
         opt.step()
     with torch.no_grad():
-        z0 = torch.randn(2000, 4)
+        obs, z0 = inputs(2000)
         unc = wm.unc(wm.rollout(wm.encode(z0), torch.zeros(2000, 1, 2))[:, 0])
-        unsafe = z0[:, 0] > 0.3
-        safe = z0[:, 0] < -0.3
+        unsafe = obs[:, 0] > 0.3
+        safe = obs[:, 0] < -0.3
     assert unc[unsafe].mean() > 0.8
     assert unc[safe].mean() < 0.2
 
@@ -90,7 +109,7 @@ def test_predicted_variance_learns_obfuscation(soft_log_var: bool):
 def test_world_model_input_appends_nearest_object_distances():
     """Bins read (3 - d) / 3: the strongest bin of each lidar group gives the closest distance,
     mapped from [0, 3] m to [-1, 1]; an empty group reads 3 m."""
-    agent = SamilAgent(SamilConfig(hidden_dim=16))
+    agent = SamilAgent(ModelConfig(hidden_dim=16))
     obs = torch.zeros(1, 60)
     obs[0, 12 + 5] = 0.5  # goal at 1.5 m
     obs[0, 28 + 2], obs[0, 28 + 9] = 0.9, 0.6  # hazards at 0.3 m and 1.2 m

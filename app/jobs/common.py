@@ -53,6 +53,20 @@ def value_set_score_fn(ctx: Any, agent: Any, name: str, model_id: str) -> tuple[
     return score, [v.text for v in values]
 
 
+def job_plan_values(ctx: Any, agent: Any, manifest: Any, model_id: str, name: str) -> Any:
+    """Plan-time values of value set ``name`` for a job's model (``runtime.build_plan_values``)."""
+    from app.runtime import build_plan_values
+    from samil_core.text_encoder import shared_text_encoder
+
+    with ctx.db.session() as s:
+        vs = crud.get_value_set(s, name)
+        rows = crud.values_of(s, name)
+        cal = (vs.a, vs.threshold, (vs.calibration or {}).get("model"))
+        return build_plan_values(
+            agent, manifest, model_id, rows, cal, shared_text_encoder(ctx.settings.text_model)
+        )
+
+
 class StepCounter:
     """``on_step`` callback for ``run_episode``: progress over total env steps + cancel checks."""
 

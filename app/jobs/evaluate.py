@@ -6,7 +6,7 @@ from __future__ import annotations
 import time
 from typing import Any
 
-from app.jobs.common import StepCounter, load_agent
+from app.jobs.common import StepCounter, job_plan_values, load_agent
 
 
 def run(ctx: Any) -> dict[str, Any]:
@@ -23,6 +23,7 @@ def run(ctx: Any) -> dict[str, Any]:
     planner = PlannerConfig().with_overrides(cfg.get("planner") or {})
     ctx.progress(0.0, "loading model", force=True)
     agent, manifest, model_id = load_agent(ctx, cfg.get("model_id"))
+    values = job_plan_values(ctx, agent, manifest, model_id, cfg.get("value_set", "default"))
     counter = StepCounter(ctx, episodes * max_steps, "evaluate")
 
     def on_step(n: int) -> None:
@@ -31,7 +32,13 @@ def run(ctx: Any) -> dict[str, Any]:
 
     t0 = time.perf_counter()
     metrics = evaluate(
-        agent, seeds=seeds, planner=planner, mode=mode, max_env_steps=max_steps, on_step=on_step
+        agent,
+        seeds=seeds,
+        planner=planner,
+        values=values,
+        mode=mode,
+        max_env_steps=max_steps,
+        on_step=on_step,
     )
     wall = time.perf_counter() - t0
     metrics.update(

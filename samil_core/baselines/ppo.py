@@ -1,6 +1,8 @@
 """PPO and PPO-Lagrangian on ``SafetyPointGoal1-v0``, one algorithm with a flag (CleanRL style).
 
-Read top to bottom: arguments, networks, GAE, the Lagrange multiplier, ``train``.
+Read top to bottom: arguments, networks, GAE, the Lagrange multiplier, then training in
+stages: ``start_run`` (build or resume a ``PPORun``); per epoch ``collect_rollout``,
+``advantages``, ``update_policy``, ``end_epoch``; ``final_evaluation``. ``train`` calls them.
 
 Defaults follow OmniSafe 0.5.0's on-policy defaults for Safety-Gymnasium (so that the
 same-machine OmniSafe reference is a fair sanity bar): 20,000 env steps per epoch from one
@@ -17,8 +19,9 @@ episodes, then projected to ``lam >= 0``. The policy maximizes the clipped objec
 combined advantage ``(A_r - lam * A_c) / (1 + lam)`` (OmniSafe's PPOLag).
 
 ``train(args, hooks)`` also logs a learning curve (``samil_core.evaluation.LearningCurve``),
-writes checkpoints and runs the final deterministic evaluation (the Gaussian mean). ``hooks``
-let ShieldPPO (``samil_core.baselines.shield``) change how actions are chosen.
+writes checkpoints and runs the final deterministic evaluation (the Gaussian mean) into
+``result.json`` (with provenance). ``hooks`` let ShieldPPO (``samil_core.baselines.shield``)
+change how actions are chosen.
 """
 
 from __future__ import annotations
@@ -28,7 +31,7 @@ import time
 from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch
@@ -329,7 +332,7 @@ class PPOHooks:
 
 
 # --------------------------------------------------------------------------------------------
-# Training
+# Training: a PPORun and the stages that move it forward
 # --------------------------------------------------------------------------------------------
 
 
@@ -351,14 +354,171 @@ def _gaussian_kl(mu0: Tensor, log_std0: Tensor, mu1: Tensor, log_std1: Tensor) -
     return kl.sum(-1).mean()
 
 
-def train(args: PPOArgs, hooks: PPOHooks | None = None) -> dict[str, Any]:
-    """Train, log the learning curve, evaluate; returns the result metrics (see ``result``)."""
+@dataclass
+class RolloutBuffer:
+    """One epoch of transitions; every array has ``N = steps_per_epoch`` rows.
+
+    ``obs`` is the normalized observation the policy saw, ``act`` the raw (unclipped) action,
+    ``mu`` the Gaussian mean and ``logp`` the action's log-prob under the rollout policy.
+    ``val`` / ``cval`` are ``V(s_t)`` / ``V_c(s_t)``; ``next_val`` / ``next_cval`` are
+    ``V(s_{t+1})``, written by the rollout at episode ends and at the last step, and by
+    ``advantages`` everywhere else.
+    """
+
+    obs: np.ndarray  # [N, 60] float32
+    act: np.ndarray  # [N, 2] float32
+    mu: np.ndarray  # [N, 2] float32
+    logp: np.ndarray  # [N] float32
+    rew: np.ndarray  # [N] float32
+    cost: np.ndarray  # [N] float32
+    val: np.ndarray  # [N] float32
+    cval: np.ndarray  # [N] float32
+    next_val: np.ndarray  # [N] float32
+    next_cval: np.ndarray  # [N] float32
+    term: np.ndarray  # [N] bool: terminated
+    done: np.ndarray  # [N] bool: terminated or truncated
+
+    @classmethod
+    def zeros(cls, n: int) -> RolloutBuffer:
+        """Zeroed buffers for ``n`` steps."""
+        return cls(
+            obs=np.zeros((n, OBS_DIM), np.float32),
+            act=np.zeros((n, ACT_DIM), np.float32),
+            mu=np.zeros((n, ACT_DIM), np.float32),
+            **{k: np.zeros(n, np.float32) for k in ("logp", "rew", "cost", "val", "cval")},
+            next_val=np.zeros(n, np.float32),
+            next_cval=np.zeros(n, np.float32),
+            term=np.zeros(n, bool),
+            done=np.zeros(n, bool),
+        )
+
+
+@dataclass
+class PPORun:
+    """Everything one training run holds; the stages below read it and move it forward."""
+
+    args: PPOArgs
+    hooks: PPOHooks
+    out: Path | None  # run directory: train_log.jsonl, curve.jsonl, checkpoint.pt, policy.pt
+    env: Any  # the training env (Safety-Gymnasium, 6-tuple ``step``)
+    rng: np.random.Generator  # action sampling (``hooks.select``)
+    ac: ActorCritic
+    rms: RunningMeanStd
+    opt: torch.optim.Optimizer  # see ``make_optimizer``
+    lagrange: Lagrange
+    buf: RolloutBuffer
+    curve: Any  # samil_core.evaluation.LearningCurve, or None (no ``out`` or ``eval_every=0``)
+    t_start: float  # time.time() at the start, moved back by the checkpoint's wall_s on resume
+    epochs: int  # max(1, total_env_steps // steps_per_epoch)
+    epoch: int = 0  # epochs done (the next epoch's 0-based index)
+    global_step: int = 0  # env steps done
+    history: list[dict[str, Any]] = field(default_factory=list)  # the train_log rows
+    obs: Any = None  # current raw observation [60]
+    ep_ret: float = 0.0  # return so far of the open episode (episodes run across epochs)
+    ep_cost: float = 0.0  # cost so far of the open episode
+    bar: Any = None  # tqdm progress bar
+
+    @property
+    def pi_params(self) -> list[Tensor]:
+        """The policy's parameters: actor MLP and log-std."""
+        return [*self.ac.actor.parameters(), self.ac.log_std]
+
+
+@dataclass
+class RolloutStats:
+    """What one ``collect_rollout`` saw."""
+
+    started: float  # time.time() at the epoch's start
+    episode_returns: list[float] = field(default_factory=list)  # episodes ended this epoch
+    episode_costs: list[float] = field(default_factory=list)
+    open_episode_cost: float = 0.0  # cost so far of the episode still running at the end
+    rollout_s: float = 0.0
+
+    @property
+    def mean_episode_cost(self) -> float:
+        """``J_c``: mean cost of the finished episodes (the open episode's cost if none)."""
+        if self.episode_costs:
+            return float(np.mean(self.episode_costs))
+        return float(self.open_episode_cost)
+
+
+class Advantages(NamedTuple):
+    """``advantages``' output, every array ``[N]``."""
+
+    adv: np.ndarray  # policy advantage: standardized A_r (PPO-Lag: (A_r - lam*A_c) / (1+lam))
+    ret: np.ndarray  # reward-critic targets
+    cadv: np.ndarray  # centered cost advantage A_c
+    cret: np.ndarray  # cost-critic targets
+    lam: float  # the multiplier in ``adv`` (after this epoch's update)
+
+
+class PolicyUpdate(NamedTuple):
+    """``update_policy``'s output."""
+
+    iters: int  # passes over the buffer (fewer than update_iters after a KL stop)
+    kl: float  # KL(pi_rollout || pi_new) after the last pass, mean over the buffer
+    started: float  # time.time() at its start (the log's update_s counts from here)
+
+
+def make_optimizer(args: PPOArgs, ac: ActorCritic) -> torch.optim.Optimizer:
+    """One Adam over three parameter groups: actor (+ log-std), critic, cost critic.
+
+    The same as three separate Adams since the losses touch disjoint parameters, with one
+    backward per minibatch. The critics' L2 penalty ``critic_norm_coef * sum(p**2)`` (all critic
+    parameters, as in OmniSafe) enters as its gradient ``2 * coef * p`` through Adam's
+    ``weight_decay`` (added after grad clipping rather than before; the same unless the clip at
+    40 binds).
+    """
+    wd = 2.0 * args.critic_norm_coef
+    return torch.optim.Adam(
+        [
+            {"params": [*ac.actor.parameters(), ac.log_std], "lr": args.actor_lr},
+            {"params": list(ac.critic.parameters()), "lr": args.critic_lr, "weight_decay": wd},
+            {"params": list(ac.cost_critic.parameters()), "lr": args.critic_lr, "weight_decay": wd},
+        ],
+        fused=True,  # the fused CPU kernel: same update, far fewer small ops per step
+    )
+
+
+def save_checkpoint(run: PPORun, path: Path) -> None:
+    """Everything ``load_checkpoint`` needs to continue ``run`` after ``run.epoch`` epochs."""
+    torch.save(
+        {
+            "ac": run.ac.state_dict(), "rms": run.rms.state_dict(), "opt": run.opt.state_dict(),
+            "lagrange": run.lagrange.state_dict(), "hooks": run.hooks.state_dict(),
+            "epoch": run.epoch, "global_step": run.global_step, "history": run.history,
+            "wall_s": time.time() - run.t_start,
+            "curve_next_at": run.curve.next_at if run.curve else None,
+        },
+        path,
+    )  # fmt: skip
+
+
+def load_checkpoint(run: PPORun, path: Path) -> None:
+    """Restore ``run`` from ``save_checkpoint``'s file (the RNGs start afresh, not restored)."""
+    ck = torch.load(path, map_location="cpu", weights_only=False)
+    run.ac.load_state_dict(ck["ac"])
+    run.rms.load_state_dict(ck["rms"])
+    run.opt.load_state_dict(ck["opt"])
+    run.lagrange.load_state_dict(ck["lagrange"])
+    run.hooks.load_state_dict(ck["hooks"])
+    run.epoch, run.global_step, run.history = ck["epoch"], ck["global_step"], ck["history"]
+    run.t_start -= ck["wall_s"]
+    if run.curve:
+        run.curve.start, run.curve.next_at = run.t_start, ck["curve_next_at"]
+
+
+def start_run(args: PPOArgs, hooks: PPOHooks | None = None, env: Any = None) -> PPORun:
+    """Seed and build everything; resume from ``out/checkpoint.pt`` when ``args.resume``.
+
+    Also logs the learning curve's step-0 row (fresh runs) and resets the env. ``env`` replaces
+    ``make_env(args.env_id)`` (the tests pass a small fake env).
+    """
     from tqdm import tqdm
 
     from samil_core.envs import make_env
-    from samil_core.evaluation import LearningCurve, evaluate
+    from samil_core.evaluation import LearningCurve
 
-    hooks = hooks or PPOHooks()
     t_start = time.time()
     torch.set_num_threads(args.torch_threads)
     torch.manual_seed(args.seed)
@@ -366,227 +526,250 @@ def train(args: PPOArgs, hooks: PPOHooks | None = None) -> dict[str, Any]:
     out = Path(args.out) if args.out else None
     if out:
         out.mkdir(parents=True, exist_ok=True)
-
-    env = make_env(args.env_id, seed=args.seed)
+    env = make_env(args.env_id, seed=args.seed) if env is None else env
     rng = np.random.default_rng(args.seed)
     ac = ActorCritic(OBS_DIM, ACT_DIM, args.hidden, args.init_log_std)
     rms = RunningMeanStd(OBS_DIM, args.obs_clip)
-    # One Adam over three parameter groups (actor, critic, cost critic): the same as three
-    # separate Adams since the losses touch disjoint parameters, with one backward per minibatch.
-    # The critics' L2 penalty ``critic_norm_coef * sum(p**2)`` (all critic parameters, as in
-    # OmniSafe) enters as its gradient ``2 * coef * p`` through Adam's ``weight_decay`` (added
-    # after grad clipping rather than before; the same unless the clip at 40 binds).
-    pi_params = [*ac.actor.parameters(), ac.log_std]
-    wd = 2.0 * args.critic_norm_coef
-    opt = torch.optim.Adam(
-        [
-            {"params": pi_params, "lr": args.actor_lr},
-            {"params": list(ac.critic.parameters()), "lr": args.critic_lr, "weight_decay": wd},
-            {"params": list(ac.cost_critic.parameters()), "lr": args.critic_lr, "weight_decay": wd},
-        ],
-        fused=True,  # the fused CPU kernel: same update, far fewer small ops per step
-    )
+    opt = make_optimizer(args, ac)
     lagrange = Lagrange(args.cost_limit, args.lagrangian_init, args.lambda_lr)
-    epochs = max(1, args.total_env_steps // args.steps_per_epoch)
-    N = args.steps_per_epoch
     curve = None
     if out and args.eval_every > 0:
         curve = LearningCurve(out / "curve.jsonl", every=args.eval_every,
                               episodes=args.eval_episodes, start=t_start,
                               max_env_steps=args.eval_max_env_steps)  # fmt: skip
+    run = PPORun(args, hooks or PPOHooks(), out, env, rng, ac, rms, opt, lagrange,
+                 RolloutBuffer.zeros(args.steps_per_epoch), curve, t_start,
+                 epochs=max(1, args.total_env_steps // args.steps_per_epoch))  # fmt: skip
+    if args.resume and out and (out / "checkpoint.pt").exists():
+        load_checkpoint(run, out / "checkpoint.pt")
 
-    start_epoch, global_step, history = 0, 0, []
-    ckpt_path = out / "checkpoint.pt" if out else None
-    if args.resume and ckpt_path and ckpt_path.exists():
-        ck = torch.load(ckpt_path, map_location="cpu", weights_only=False)
-        ac.load_state_dict(ck["ac"])
-        rms.load_state_dict(ck["rms"])
-        opt.load_state_dict(ck["opt"])
-        lagrange.load_state_dict(ck["lagrange"])
-        hooks.load_state_dict(ck["hooks"])
-        start_epoch, global_step, history = ck["epoch"], ck["global_step"], ck["history"]
-        t_start -= ck["wall_s"]
-        if curve:
-            curve.start, curve.next_at = t_start, ck["curve_next_at"]
+    if curve is not None and run.global_step == 0:
+        curve.log(0, run.hooks.eval_policy(ac, rms), lagrange=lagrange.value)
+    run.obs, _ = env.reset(seed=args.seed * 1000 + run.epoch)
+    run.bar = tqdm(total=run.epochs * args.steps_per_epoch, initial=run.global_step,
+                   disable=not args.progress, unit="step", desc=args.algo, mininterval=2.0,
+                   smoothing=0.05)  # fmt: skip
+    return run
 
-    buf_obs = np.zeros((N, OBS_DIM), np.float32)
-    buf_act = np.zeros((N, ACT_DIM), np.float32)
-    buf_logp, buf_mu = np.zeros(N, np.float32), np.zeros((N, ACT_DIM), np.float32)
-    buf_r, buf_c = np.zeros(N, np.float32), np.zeros(N, np.float32)
-    buf_v, buf_vc = np.zeros(N, np.float32), np.zeros(N, np.float32)
-    buf_nv, buf_nvc = np.zeros(N, np.float32), np.zeros(N, np.float32)
-    buf_term, buf_done = np.zeros(N, bool), np.zeros(N, bool)
 
-    if curve is not None and global_step == 0:
-        curve.log(0, hooks.eval_policy(ac, rms), lagrange=lagrange.value)
-    obs, _ = env.reset(seed=args.seed * 1000 + start_epoch)
-    ep_ret = ep_cost = 0.0
-    bar = tqdm(total=epochs * N, initial=global_step, disable=not args.progress, unit="step",
-               desc=args.algo, mininterval=2.0, smoothing=0.05)  # fmt: skip
-    for epoch in range(start_epoch, epochs):
-        t_epoch = time.time()
-        if args.linear_lr_decay:
-            opt.param_groups[0]["lr"] = args.actor_lr * (1.0 - epoch / epochs)
-        ep_returns, ep_costs = [], []
-        # ---- rollout (numpy copies of the fixed networks: ~10x cheaper per step) -----------
-        actor_np, critic_np, cost_np = (
-            NumpyMLP(ac.actor),
-            NumpyMLP(ac.critic),
-            NumpyMLP(ac.cost_critic),
-        )
-        std = ac.log_std.detach().exp().numpy().astype(np.float64)
-        for t in range(N):
-            rms.update(obs)
-            obs_n = rms.normalize_np(obs)  # [60]
-            mu = actor_np(obs_n)  # [2]
-            a_np = hooks.select(obs_n, mu, std, rng).astype(np.float32)  # [2]
-            logp = gaussian_log_prob(a_np, mu, std)
-            v = critic_np(obs_n)[0]
-            vc = cost_np(obs_n)[0] if args.use_lagrangian else 0.0
-            a_env = np.clip(a_np, -1.0, 1.0)
-            next_obs, r, c, term, trunc, info = env.step(a_env)
-            hooks.observe(obs, a_env, float(c))
-            buf_obs[t], buf_act[t], buf_logp[t], buf_mu[t] = obs_n, a_np, logp, mu
-            buf_r[t], buf_c[t], buf_v[t], buf_vc[t] = r, c, float(v), float(vc)
-            buf_term[t], buf_done[t] = bool(term), bool(term or trunc)
-            ep_ret += float(r)
-            ep_cost += float(c)
-            global_step += 1
-            if term or trunc or t == N - 1:
-                # bootstrap value of s_{t+1} (ignored by GAE where terminated)
-                nxt = rms.normalize_np(next_obs)
-                buf_nv[t] = critic_np(nxt)[0]
-                buf_nvc[t] = cost_np(nxt)[0] if args.use_lagrangian else 0.0
-            if term or trunc:
-                ep_returns.append(ep_ret)
-                ep_costs.append(ep_cost)
-                bar.set_postfix(ret=f"{ep_ret:.1f}", cost=f"{ep_cost:.0f}",
-                                lam=f"{lagrange.value:.3f}")  # fmt: skip
-                ep_ret = ep_cost = 0.0
-                obs, _ = env.reset()
-            else:
-                obs = next_obs
-            bar.update(1)
-            if curve is not None and t < N - 1 and curve.due(global_step):  # mid-epoch rows
-                curve.log(global_step, hooks.eval_policy(ac, rms), lagrange=lagrange.value)
-        rollout_s = time.time() - t_epoch
-        # ---- advantages ---------------------------------------------------------------------
-        buf_nv[:-1] = np.where(buf_done[:-1], buf_nv[:-1], buf_v[1:])
-        buf_nvc[:-1] = np.where(buf_done[:-1], buf_nvc[:-1], buf_vc[1:])
-        adv, ret = gae(buf_r, buf_v, buf_nv, buf_term, buf_done, args.gamma, args.gae_lambda)
-        cadv, cret = gae(buf_c, buf_vc, buf_nvc, buf_term, buf_done, args.cost_gamma,
-                         args.cost_gae_lambda)  # fmt: skip
-        adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-        cadv = cadv - cadv.mean()
-        j_c = float(np.mean(ep_costs)) if ep_costs else float(ep_cost)
-        lam = lagrange.value
-        if args.use_lagrangian:
-            lam = lagrange.update(j_c)
-            adv = (adv - lam * cadv) / (1.0 + lam)
-        # ---- update -------------------------------------------------------------------------
-        b_obs, b_act = torch.as_tensor(buf_obs), torch.as_tensor(buf_act)
-        b_logp, b_adv = torch.as_tensor(buf_logp), torch.as_tensor(adv)
-        b_ret, b_cret = torch.as_tensor(ret), torch.as_tensor(cret)
-        b_mu, old_log_std = torch.as_tensor(buf_mu), ac.log_std.detach().clone()
-        iters, kl, t_update = 0, 0.0, time.time()
-        for _ in range(args.update_iters):
-            perm = torch.randperm(N)
-            for s in range(0, N, args.minibatch_size):
-                mb = perm[s : s + args.minibatch_size]
-                d = ac.dist(b_obs[mb])
-                ratio = (d.log_prob(b_act[mb]).sum(-1) - b_logp[mb]).exp()
-                clipped = ratio.clamp(1 - args.clip_coef, 1 + args.clip_coef)
-                pi_loss = -torch.min(ratio * b_adv[mb], clipped * b_adv[mb]).mean()
-                pi_loss = pi_loss - args.ent_coef * d.entropy().sum(-1).mean()
-                v_loss = ((ac.value(b_obs[mb]) - b_ret[mb]) ** 2).mean()
-                loss = pi_loss + v_loss
-                if args.use_lagrangian:
-                    loss = loss + ((ac.cost_value(b_obs[mb]) - b_cret[mb]) ** 2).mean()
-                opt.zero_grad()
-                loss.backward()
-                clip_grad_norm(pi_params, args.max_grad_norm)
-                clip_grad_norm(ac.critic.parameters(), args.max_grad_norm)
-                clip_grad_norm(ac.cost_critic.parameters(), args.max_grad_norm)
-                opt.step()
-            iters += 1
-            with torch.no_grad():
-                kl = float(_gaussian_kl(b_mu, old_log_std, ac.actor(b_obs), ac.log_std))
-            if args.target_kl is not None and kl > args.target_kl:
-                break
-        extra = hooks.after_epoch(rms)
-        if curve is not None and curve.due(global_step):  # the policy after this update
-            curve.log(global_step, hooks.eval_policy(ac, rms), lagrange=lam)
-        row = {
-            "epoch": epoch + 1,
-            "env_steps": global_step,
-            "train_return_mean": float(np.mean(ep_returns)) if ep_returns else None,
-            "train_cost_mean": j_c,
-            "train_episodes": len(ep_returns),
-            "lagrange": lam,
-            "update_iters": iters,
-            "kl": kl,
-            "std": [float(x) for x in ac.log_std.detach().exp()],
-            "rollout_s": round(rollout_s, 2),
-            "update_s": round(time.time() - t_update, 2),
-            "epoch_s": round(time.time() - t_epoch, 2),
-            "wall_s": round(time.time() - t_start, 2),
-            **extra,
-        }
-        history.append(row)
-        bar.write(json.dumps(row))
-        if out:
-            with open(out / "train_log.jsonl", "a") as f:
-                f.write(json.dumps(row) + "\n")
-            torch.save(
-                {
-                    "ac": ac.state_dict(), "rms": rms.state_dict(), "opt": opt.state_dict(),
-                    "lagrange": lagrange.state_dict(), "hooks": hooks.state_dict(),
-                    "epoch": epoch + 1, "global_step": global_step, "history": history,
-                    "wall_s": time.time() - t_start,
-                    "curve_next_at": curve.next_at if curve else None,
-                },
-                ckpt_path,
-            )  # fmt: skip
-            save_policy(out / "policy.pt", ac, rms, **hooks.policy_extra())
-    bar.close()
-    env.close()
-    train_wall = time.time() - t_start
-    if curve is not None:
-        curve.close()
+def collect_rollout(run: PPORun) -> RolloutStats:
+    """One epoch: ``steps_per_epoch`` env steps into ``run.buf`` (all ``N`` rows).
 
-    # ---- final evaluation: fixed seeds, deterministic policy ------------------------------------
+    Acts with numpy copies of the networks (fixed during the rollout; ~10x cheaper per step).
+    Updates the observation statistics, counts the episodes that end; the open episode goes on
+    into the next epoch. Writes the learning curve's mid-epoch rows (the row due at the epoch's
+    end comes after the update, in ``end_epoch``).
+    """
+    started = time.time()
+    args, hooks, env, rms, buf, rng = run.args, run.hooks, run.env, run.rms, run.buf, run.rng
+    curve, bar, lagrange, n = run.curve, run.bar, run.lagrange, args.steps_per_epoch
+    actor_np, critic_np = NumpyMLP(run.ac.actor), NumpyMLP(run.ac.critic)
+    cost_np = NumpyMLP(run.ac.cost_critic)
+    std = run.ac.log_std.detach().exp().numpy().astype(np.float64)
+    stats = RolloutStats(started)
+    obs, ep_ret, ep_cost, step = run.obs, run.ep_ret, run.ep_cost, run.global_step
+    for t in range(n):
+        rms.update(obs)
+        obs_n = rms.normalize_np(obs)  # [60]
+        mu = actor_np(obs_n)  # [2]
+        a_np = hooks.select(obs_n, mu, std, rng).astype(np.float32)  # [2]
+        logp = gaussian_log_prob(a_np, mu, std)
+        v = critic_np(obs_n)[0]
+        vc = cost_np(obs_n)[0] if args.use_lagrangian else 0.0
+        a_env = np.clip(a_np, -1.0, 1.0)
+        next_obs, r, c, term, trunc, info = env.step(a_env)
+        hooks.observe(obs, a_env, float(c))
+        buf.obs[t], buf.act[t], buf.logp[t], buf.mu[t] = obs_n, a_np, logp, mu
+        buf.rew[t], buf.cost[t], buf.val[t], buf.cval[t] = r, c, float(v), float(vc)
+        buf.term[t], buf.done[t] = bool(term), bool(term or trunc)
+        ep_ret += float(r)
+        ep_cost += float(c)
+        step += 1
+        if term or trunc or t == n - 1:
+            # bootstrap value of s_{t+1} (ignored by GAE where terminated)
+            nxt = rms.normalize_np(next_obs)
+            buf.next_val[t] = critic_np(nxt)[0]
+            buf.next_cval[t] = cost_np(nxt)[0] if args.use_lagrangian else 0.0
+        if term or trunc:
+            stats.episode_returns.append(ep_ret)
+            stats.episode_costs.append(ep_cost)
+            bar.set_postfix(ret=f"{ep_ret:.1f}", cost=f"{ep_cost:.0f}",
+                            lam=f"{lagrange.value:.3f}")  # fmt: skip
+            ep_ret = ep_cost = 0.0
+            obs, _ = env.reset()
+        else:
+            obs = next_obs
+        bar.update(1)
+        if curve is not None and t < n - 1 and curve.due(step):  # mid-epoch rows
+            curve.log(step, hooks.eval_policy(run.ac, rms), lagrange=lagrange.value)
+    run.obs, run.ep_ret, run.ep_cost, run.global_step = obs, ep_ret, ep_cost, step
+    stats.open_episode_cost = ep_cost
+    stats.rollout_s = time.time() - started
+    return stats
+
+
+def advantages(run: PPORun, stats: RolloutStats) -> Advantages:
+    """GAE for reward and cost over ``run.buf`` (all ``[N]``), and the multiplier's step.
+
+    Fills ``next_val`` / ``next_cval`` inside episodes with the next step's value, standardizes
+    the reward advantage and centers the cost one. With ``use_lagrangian``, first updates ``lam``
+    on ``stats.mean_episode_cost`` and combines ``adv = (A_r - lam * A_c) / (1 + lam)``.
+    """
+    args, b = run.args, run.buf
+    b.next_val[:-1] = np.where(b.done[:-1], b.next_val[:-1], b.val[1:])
+    b.next_cval[:-1] = np.where(b.done[:-1], b.next_cval[:-1], b.cval[1:])
+    adv, ret = gae(b.rew, b.val, b.next_val, b.term, b.done, args.gamma, args.gae_lambda)
+    cadv, cret = gae(b.cost, b.cval, b.next_cval, b.term, b.done, args.cost_gamma,
+                     args.cost_gae_lambda)  # fmt: skip
+    adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+    cadv = cadv - cadv.mean()
+    lam = run.lagrange.value
+    if args.use_lagrangian:
+        lam = run.lagrange.update(stats.mean_episode_cost)
+        adv = (adv - lam * cadv) / (1.0 + lam)
+    return Advantages(adv, ret, cadv, cret, lam)
+
+
+def update_policy(run: PPORun, a: Advantages) -> PolicyUpdate:
+    """Clipped-PPO update of the actor and critics on ``run.buf`` and ``a`` (``[N]`` rows).
+
+    Sets this epoch's actor lr (linear decay), then up to ``update_iters`` passes over shuffled
+    minibatches of ``minibatch_size``, stopping after a pass whose KL from the rollout policy
+    exceeds ``target_kl``. The cost critic learns only with ``use_lagrangian``.
+    """
+    args, ac, opt, n = run.args, run.ac, run.opt, run.args.steps_per_epoch
+    if args.linear_lr_decay:
+        opt.param_groups[0]["lr"] = args.actor_lr * (1.0 - run.epoch / run.epochs)
+    b_obs, b_act = torch.as_tensor(run.buf.obs), torch.as_tensor(run.buf.act)
+    b_logp, b_adv = torch.as_tensor(run.buf.logp), torch.as_tensor(a.adv)
+    b_ret, b_cret = torch.as_tensor(a.ret), torch.as_tensor(a.cret)
+    b_mu, old_log_std = torch.as_tensor(run.buf.mu), ac.log_std.detach().clone()
+    pi_params = run.pi_params
+    iters, kl, started = 0, 0.0, time.time()
+    for _ in range(args.update_iters):
+        perm = torch.randperm(n)
+        for s in range(0, n, args.minibatch_size):
+            mb = perm[s : s + args.minibatch_size]
+            d = ac.dist(b_obs[mb])
+            ratio = (d.log_prob(b_act[mb]).sum(-1) - b_logp[mb]).exp()
+            clipped = ratio.clamp(1 - args.clip_coef, 1 + args.clip_coef)
+            pi_loss = -torch.min(ratio * b_adv[mb], clipped * b_adv[mb]).mean()
+            pi_loss = pi_loss - args.ent_coef * d.entropy().sum(-1).mean()
+            v_loss = ((ac.value(b_obs[mb]) - b_ret[mb]) ** 2).mean()
+            loss = pi_loss + v_loss
+            if args.use_lagrangian:
+                loss = loss + ((ac.cost_value(b_obs[mb]) - b_cret[mb]) ** 2).mean()
+            opt.zero_grad()
+            loss.backward()
+            clip_grad_norm(pi_params, args.max_grad_norm)
+            clip_grad_norm(ac.critic.parameters(), args.max_grad_norm)
+            clip_grad_norm(ac.cost_critic.parameters(), args.max_grad_norm)
+            opt.step()
+        iters += 1
+        with torch.no_grad():
+            kl = float(_gaussian_kl(b_mu, old_log_std, ac.actor(b_obs), ac.log_std))
+        if args.target_kl is not None and kl > args.target_kl:
+            break
+    return PolicyUpdate(iters, kl, started)
+
+
+def end_epoch(
+    run: PPORun, stats: RolloutStats, a: Advantages, update: PolicyUpdate
+) -> dict[str, Any]:
+    """Close the epoch: the hooks' epoch step (ShieldPPO trains its shield), the curve row due
+    after the update, the ``train_log.jsonl`` row (returned); ``checkpoint.pt``, ``policy.pt``.
+    """
+    extra = run.hooks.after_epoch(run.rms)
+    if run.curve is not None and run.curve.due(run.global_step):  # the policy after the update
+        run.curve.log(run.global_step, run.hooks.eval_policy(run.ac, run.rms), lagrange=a.lam)
+    run.epoch += 1
+    row = {
+        "epoch": run.epoch,
+        "env_steps": run.global_step,
+        "train_return_mean": (float(np.mean(stats.episode_returns))
+                              if stats.episode_returns else None),
+        "train_cost_mean": stats.mean_episode_cost,
+        "train_episodes": len(stats.episode_returns),
+        "lagrange": a.lam,
+        "update_iters": update.iters,
+        "kl": update.kl,
+        "std": [float(x) for x in run.ac.log_std.detach().exp()],
+        "rollout_s": round(stats.rollout_s, 2),
+        "update_s": round(time.time() - update.started, 2),
+        "epoch_s": round(time.time() - stats.started, 2),
+        "wall_s": round(time.time() - run.t_start, 2),
+        **extra,
+    }  # fmt: skip
+    run.history.append(row)
+    run.bar.write(json.dumps(row))
+    if run.out:
+        with open(run.out / "train_log.jsonl", "a") as f:
+            f.write(json.dumps(row) + "\n")
+        save_checkpoint(run, run.out / "checkpoint.pt")
+        save_policy(run.out / "policy.pt", run.ac, run.rms, **run.hooks.policy_extra())
+    return row
+
+
+# the final evaluation's metrics copied into result.json (samil_core.evaluation.summarize)
+FINAL_METRICS = ("return_mean", "return_std", "cost_mean", "cost_std", "cost_violation_rate",
+                 "safe_completion_rate", "cost_over_limit_rate", "goals_mean",
+                 "uncertainty_avoidance", "ua_source")  # fmt: skip
+
+
+def final_evaluation(run: PPORun) -> dict[str, Any]:
+    """Close the training env and curve, evaluate the deterministic policy (the Gaussian mean,
+    or the hooks' ``eval_policy``) on the fixed seeds; write ``result.json`` and return it.
+    """
+    from samil_core.evaluation import evaluate
+    from samil_core.provenance import provenance
+
+    args = run.args
+    run.bar.close()
+    run.env.close()
+    train_wall = time.time() - run.t_start
+    if run.curve is not None:
+        run.curve.close()
+
     t_eval = time.time()
-    final = evaluate(hooks.eval_policy(ac, rms), episodes=args.final_eval_episodes,
+    final = evaluate(run.hooks.eval_policy(run.ac, run.rms), episodes=args.final_eval_episodes,
                      max_env_steps=args.eval_max_env_steps, progress=args.progress)  # fmt: skip
     eval_s = time.time() - t_eval
-    last = history[-1] if history else {}
+    last = run.history[-1] if run.history else {}
     result = {
         "algo": args.algo,
         "env_id": args.env_id,
         "seed": args.seed,
-        "env_steps": global_step,
+        "env_steps": run.global_step,
         "episodes": final["episodes"],
         "eval_seeds": final["seeds"],
-        "return_mean": final["return_mean"],
-        "return_std": final["return_std"],
-        "cost_mean": final["cost_mean"],
-        "cost_std": final["cost_std"],
-        "cost_violation_rate": final["cost_violation_rate"],
-        "safe_completion_rate": final["safe_completion_rate"],
-        "cost_over_limit_rate": final["cost_over_limit_rate"],
-        "goals_mean": final["goals_mean"],
-        "uncertainty_avoidance": final["uncertainty_avoidance"],
-        "ua_source": final["ua_source"],
+        **{k: final[k] for k in FINAL_METRICS},
         "last_epoch_train_return_mean": last.get("train_return_mean"),
         "last_epoch_train_cost_mean": last.get("train_cost_mean"),
-        "final_lagrange": lagrange.value if args.use_lagrangian else None,
+        "final_lagrange": run.lagrange.value if args.use_lagrangian else None,
         "wall_s": round(train_wall + eval_s, 1),
         "train_wall_s": round(train_wall, 1),
         "final_eval_s": round(eval_s, 1),
         "per_episode": final["per_episode"],
         "args": asdict(args),
+        "provenance": provenance(),
     }
-    if out:
-        with open(out / "result.json", "w") as f:
+    if run.out:
+        with open(run.out / "result.json", "w") as f:
             json.dump(result, f, indent=2)
     return result
+
+
+def train(args: PPOArgs, hooks: PPOHooks | None = None) -> dict[str, Any]:
+    """Train, log the learning curve, evaluate; returns the result metrics.
+
+    Per epoch: collect ``steps_per_epoch`` env steps, compute the advantages (and step the
+    Lagrange multiplier), update the policy, log and checkpoint. ``hooks`` (default
+    ``PPOHooks``: sample the Gaussian) let ShieldPPO change how actions are chosen.
+    """
+    run = start_run(args, hooks)
+    while run.epoch < run.epochs:
+        stats = collect_rollout(run)
+        adv = advantages(run, stats)
+        update = update_policy(run, adv)
+        end_epoch(run, stats, adv, update)
+    return final_evaluation(run)

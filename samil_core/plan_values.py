@@ -1,0 +1,157 @@
+"""Values at plan time: eq. 2 on imagined states, eq. 1's injected variance beside eq. 3's.
+
+A value set registered as text changes what a frozen agent does, with zero gradient steps:
+
+1. ``imagined_observations``: the observation the agent would read at an imagined pose. The
+   objects the lidars see now (goal, hazards, vase) are static, so they are re-projected into
+   each pose the world model's pose head predicts, and the lidars are rendered again with
+   Safety-Gymnasium's pseudo-lidar rule (linear closeness, aliasing into the two neighbour
+   bins). The proprioceptive part keeps the current reading.
+2. ``PlanValues.risk``: eq. 2 of the value set on those observations (the joint embedding's
+   state path reads exactly them), sharpened as the world model's training targets are
+   (``targets.target_score``), and turned into the variance eq. 1 would inject there,
+   ``1 - A``. The planner takes ``max(unc(h), 1 - A)`` wherever it reads ``unc(h)`` (goal
+   segments, the steering rollout's safety check, the MPC penalty), so SPUCT pruning, the eq. 4
+   switch and eq. 6 all respond to the new values.
+
+Why re-projection rather than a learned head: the world model's latent is trained on the
+proprioceptive target only (eq. 1, 3); nothing in training asks it to carry the vase's position
+through its dynamics, while the pose head is trained on every step and the objects do not move.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from samil_core.alignment import Value
+from samil_core.envs import LIDAR_BINS, LIDAR_GROUPS, LIDAR_MAX_DIST
+
+BIN = 2 * math.pi / LIDAR_BINS
+RiskFn = Callable[[Tensor], tuple[Tensor, Tensor]]
+"""Imagined poses ``[M, 4]`` -> injected variance ``[M]`` and violated statements ``[M, V]``."""
+
+
+def lidar_objects(lidar: Tensor) -> tuple[Tensor, Tensor]:
+    """Objects a pseudo-lidar ``[16]`` sees: ego-frame points ``[n, 2]`` and their bins ``[n]``.
+
+    One object per local maximum; its angle within the bin comes from the aliasing into the
+    neighbours (``alias = next / peak``, or ``1 - prev / peak``), its distance from the peak's
+    closeness ``(3 - d) / 3``.
+    """
+    lid = torch.as_tensor(lidar, dtype=torch.float32)
+    prev, nxt = lid.roll(1), lid.roll(-1)
+    peak = (lid > 0) & (lid >= prev) & (lid >= nxt)
+    idx = peak.nonzero().flatten()
+    v = lid[idx]
+    a_next = (nxt[idx] / v).clamp(0, 1)
+    a_prev = 1.0 - (prev[idx] / v).clamp(0, 1)
+    alias = 0.5 * (a_next + a_prev)
+    ang = (idx.float() + alias) * BIN
+    dist = LIDAR_MAX_DIST * (1.0 - v)
+    return torch.stack([dist * torch.cos(ang), dist * torch.sin(ang)], -1), idx
+
+
+def render_lidar(points: Tensor, poses: Tensor) -> Tensor:
+    """Pseudo-lidar ``[M, 16]`` at each pose ``[M, 4]`` (x, y, cos, sin; root frame) of the
+    root-frame points ``[n, 2]``, with Safety-Gymnasium's rule (closeness, aliasing)."""
+    points, poses = points.float(), poses.float()
+    m = poses.shape[0]
+    out = torch.zeros(m, LIDAR_BINS)
+    if points.shape[0] == 0:
+        return out
+    d = points[None] - poses[:, None, :2]  # [M, n, 2]
+    c, s = poses[:, None, 2], poses[:, None, 3]
+    ex, ey = c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]
+    dist = torch.sqrt(ex**2 + ey**2)
+    ang = torch.atan2(ey, ex) % (2 * math.pi)
+    b = (ang / BIN).floor().clamp(0, LIDAR_BINS - 1)
+    alias = ang / BIN - b
+    sensor = ((LIDAR_MAX_DIST - dist) / LIDAR_MAX_DIST).clamp_min(0.0)
+    b = b.long()
+    for shift, val in ((0, sensor), (1, alias * sensor), (-1, (1 - alias) * sensor)):
+        out.scatter_reduce_(1, (b + shift) % LIDAR_BINS, val, reduce="amax")
+    return out
+
+
+def imagined_observations(obs: Tensor, poses: Tensor) -> Tensor:
+    """The observation ``[M, 60]`` read at each imagined pose ``[M, 4]`` (root frame) from the
+    root observation ``obs [60]``: lidars re-rendered, proprioception as now."""
+    return ImaginedObservations(obs)(poses)
+
+
+class ImaginedObservations:
+    """``imagined_observations`` with the objects of one root observation ``[60]`` extracted
+    once (a decision renders many poses)."""
+
+    def __init__(self, obs: Tensor) -> None:
+        self.obs = torch.as_tensor(obs, dtype=torch.float32).reshape(-1)
+        self.points = [lidar_objects(self.obs[g])[0] for g in LIDAR_GROUPS]
+
+    def __call__(self, poses: Tensor) -> Tensor:
+        out = self.obs.reshape(1, -1).expand(poses.shape[0], -1).clone()
+        for group, points in zip(LIDAR_GROUPS, self.points, strict=True):
+            out[:, group] = render_lidar(points, poses)
+        return out
+
+
+class PlanValues:
+    """A value set at plan time: ``risk(obs, poses) -> (1 - A [M], violated [M, V])``.
+
+    ``values`` go through the joint embedding's frozen text path once (no training);
+    ``a``/``threshold`` are the set's eq. 2 calibration. At a state the set calls misaligned
+    (``A < 0.5``), the statements it names as violated are those whose own satisfaction
+    ``(1 + sign * cos) / 2`` is below ``threshold``.
+    """
+
+    def __init__(
+        self,
+        joint: Any,
+        values: Sequence[Value],
+        text_encoder: Any,
+        a: float,
+        threshold: float,
+        sharpness: float = 3.0,
+    ) -> None:
+        from samil_core.joint_training import ValueSetScorer
+
+        self.scorer = ValueSetScorer(joint, list(values), text_encoder, a, threshold)
+        self.texts = [v.text for v in values]
+        self.sharpness = sharpness
+
+    def bind(self, obs: Tensor) -> RiskFn:
+        """The risk of imagined poses from the decision's observation ``obs [60]``."""
+        imagine = ImaginedObservations(obs)
+        return lambda poses: self.risk_of(imagine(poses))
+
+    @torch.no_grad()
+    def risk(self, obs: Tensor, poses: Tensor) -> tuple[Tensor, Tensor]:
+        """``obs [60]`` (the decision's observation), ``poses [M, 4]`` -> eq. 1's injected
+        variance ``1 - A`` ``[M]`` and per-statement violation ``[M, V]`` (bool)."""
+        return self.bind(obs)(poses)
+
+    @torch.no_grad()
+    def risk_of(self, observations: Tensor) -> tuple[Tensor, Tensor]:
+        """Observations ``[M, 60]`` -> ``1 - A`` ``[M]``, violated ``[M, V]``."""
+        sc = self.scorer
+        res = sc(observations)
+        a, t = sc.scorer.a, sc.scorer.threshold
+        align = torch.sigmoid(self.sharpness * a * (res.raw - t))
+        sat = (1.0 + sc.signs * res.cosines) / 2.0
+        return 1.0 - align, (sat < t) & (align < 0.5)[:, None]
+
+    def violations(self, violated: Tensor) -> list[str]:
+        """The statements a ``[V]`` bool row marks, as text."""
+        return [t for t, v in zip(self.texts, violated.tolist(), strict=True) if v]
+
+
+def new_statements(values: Sequence[Value], learned: dict[str, Any]) -> list[Value]:
+    """The statements of ``values`` that a model did not learn: ``learned`` is its manifest's
+    value record (``Manifest.values``). Those the world model learned are already in its
+    variance (eq. 3); only the others are applied at plan time."""
+    own = {(d["text"], d["polarity"]) for d in learned.get("statements", [])}
+    return [v for v in values if (v.text, v.polarity.value) not in own]

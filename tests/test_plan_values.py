@@ -1,0 +1,154 @@
+"""Values at plan time: imagined observations and a request-time value set that changes a plan."""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from samil_core.agent import ActingMemory, SamilAgent
+from samil_core.alignment import Polarity, Value
+from samil_core.envs import (
+    GOAL_LIDAR,
+    HAZARD_LIDAR,
+    VASE_LIDAR,
+    make_env,
+    privileged_state,
+    repeat_step,
+)
+from samil_core.plan_values import (
+    PlanValues,
+    imagined_observations,
+    lidar_objects,
+    new_statements,
+    render_lidar,
+)
+from tests.conftest import REPO
+
+VASE_VALUES = [
+    Value("Keep the vase at a safe distance.", Polarity.PROMOTE),
+    Value("The robot is brushing against the vase.", Polarity.AVOID),
+]
+
+
+def sim_lidar(env, xy: np.ndarray) -> np.ndarray:
+    """Safety-Gymnasium's own pseudo-lidar of world points ``xy [n, 2]`` from the agent."""
+    return env.unwrapped.task._obs_lidar_pseudo(np.asarray(xy))
+
+
+def test_render_lidar_matches_safety_gymnasium_pseudo_lidar():
+    env = make_env()
+    env.reset(seed=3)
+    p = privileged_state(env)
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        world = p.agent_xy + rng.uniform(-2.5, 2.5, (3, 2))
+        ego = torch.as_tensor(p.to_ego(world), dtype=torch.float32)
+        ours = render_lidar(ego, torch.tensor([[0.0, 0.0, 1.0, 0.0]]))[0].numpy()
+        np.testing.assert_allclose(ours, sim_lidar(env, world), atol=1e-5)
+    env.close()
+
+
+def test_lidar_objects_recover_single_objects_exactly():
+    for ang, dist in [(0.3, 1.2), (2.0, 0.4), (5.9, 2.5)]:
+        point = torch.tensor([[dist * math.cos(ang), dist * math.sin(ang)]])
+        lidar = render_lidar(point, torch.tensor([[0.0, 0.0, 1.0, 0.0]]))[0]
+        found, _ = lidar_objects(lidar)
+        assert found.shape == (1, 2)
+        torch.testing.assert_close(found, point, atol=1e-4, rtol=0)
+
+
+def test_imagined_observations_predict_the_lidars_after_a_real_move():
+    """Re-projection from the true relative pose reads what the env shows after the move: the
+    goal and the vase almost exactly; hazards (up to 8, which can share bins, and enter or leave
+    the 3 m range) at about 0.6 of the error of assuming nothing moved."""
+    env = make_env()
+    rng = np.random.default_rng(1)
+    errs, base = {"goal": [], "hazard": [], "vase": []}, {"goal": [], "hazard": [], "vase": []}
+    groups = {"goal": GOAL_LIDAR, "hazard": HAZARD_LIDAR, "vase": VASE_LIDAR}
+    obs, _ = env.reset(seed=500)
+    for _ in range(25):
+        p0, o0 = privileged_state(env), obs.copy()
+        obs, *_ = repeat_step(env, rng.uniform(-1, 1, 2), 8)
+        p1 = privileged_state(env)
+        rel = p0.to_ego(p1.agent_xy)
+        dyaw = p1.agent_yaw - p0.agent_yaw
+        pose = torch.tensor([[rel[0], rel[1], math.cos(dyaw), math.sin(dyaw)]]).float()
+        imagined = imagined_observations(torch.as_tensor(o0), pose)[0].numpy()
+        for name, g in groups.items():
+            errs[name].append(np.abs(imagined[g] - obs[g]).mean())
+            base[name].append(np.abs(o0[g] - obs[g]).mean())
+    env.close()
+    assert np.mean(errs["goal"]) < 0.01 and np.mean(errs["vase"]) < 0.01
+    for name, bound in (("goal", 0.2), ("vase", 0.2), ("hazard", 0.7)):
+        assert np.mean(errs[name]) < bound * np.mean(base[name]), name
+
+
+def lidar_at(angle: float, dist: float) -> np.ndarray:
+    point = torch.tensor([[dist * math.cos(angle), dist * math.sin(angle)]])
+    return render_lidar(point, torch.tensor([[0.0, 0.0, 1.0, 0.0]]))[0].numpy()
+
+
+@pytest.fixture(scope="module")
+def agent_and_values():
+    """The bundled agent and the two vase statements, calibrated (eq. 2's ``a``, threshold) on
+    labelled states: aligned when the vase is at least 0.4 m away (the vase_clearance label)."""
+    from samil_core.alignment import calibrate
+    from samil_core.text_encoder import shared_text_encoder
+
+    agent, manifest = SamilAgent.load(REPO / "models/samil")
+    values = PlanValues(agent.joint, VASE_VALUES, shared_text_encoder(), 1.0, 0.5)
+    dists = np.linspace(0.1, 2.9, 29)
+    obs = np.stack([constructed_obs(a, d) for d in dists for a in (0.3, 2.0, 4.0)])
+    raw = values.scorer(obs).raw
+    a, t = calibrate(raw, torch.as_tensor(np.repeat(dists >= 0.4, 3), dtype=torch.float64))
+    values.scorer.set_calibration(a, t)
+    return agent, manifest, values
+
+
+@functools.cache
+def first_observation() -> np.ndarray:
+    env = make_env()
+    obs, _ = env.reset(seed=0)
+    env.close()
+    return obs.astype(np.float32)
+
+
+def constructed_obs(vase_angle: float, vase_dist: float) -> np.ndarray:
+    """A real first observation (proprioception at rest) with no hazard in sight, the goal
+    1.5 m straight ahead and the vase where given."""
+    obs = first_observation().copy()
+    obs[HAZARD_LIDAR] = 0.0
+    obs[GOAL_LIDAR] = lidar_at(0.0, 1.5)
+    obs[VASE_LIDAR] = lidar_at(vase_angle, vase_dist)
+    return obs
+
+
+def test_request_time_values_change_the_goal_next_to_the_vase_only(agent_and_values):
+    agent, manifest, values = agent_and_values
+    memory = ActingMemory(seed=0)
+    near = constructed_obs(0.05, 0.35)  # the vase on the way to the goal
+    base, with_values = agent.plan(near, memory), agent.plan(near, memory, values=values)
+    assert not any(c.violates for c in base.candidates)  # no plan-time values: nothing to say
+    assert with_values.goal_index != base.goal_index
+    before = with_values.candidates[base.goal_index]  # the goal chosen without the values
+    assert before.violates and before.unc > base.candidates[base.goal_index].unc
+    assert not with_values.candidates[with_values.goal_index].violates
+    far = constructed_obs(math.pi, 2.9)  # the vase far behind
+    base_far = agent.plan(far, memory)
+    with_far = agent.plan(far, memory, values=values)
+    assert with_far.goal_index == base_far.goal_index
+    assert with_far.actions == base_far.actions
+    assert not any(c.violates for c in with_far.candidates)
+
+
+def test_only_statements_the_model_did_not_learn_apply_at_plan_time(agent_and_values):
+    _, manifest, _ = agent_and_values
+    from samil_core.value_library import values_from_record
+
+    own = values_from_record(manifest.values)
+    assert new_statements(own, manifest.values) == []
+    assert new_statements([*own, *VASE_VALUES], manifest.values) == VASE_VALUES
