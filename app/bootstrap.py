@@ -33,5 +33,7 @@ def prepare(settings: Settings) -> Database:
         if crud.active_model(s) is None and s.get(crud.ModelRow, BUNDLED_ID) is not None:
             crud.set_active(s, BUNDLED_ID)
         if settings.api_key:
-            crud.create_api_key(s, "bootstrap (SAMIL_API_KEY)", settings.api_key)
+            crud.create_api_key(
+                s, "bootstrap (SAMIL_API_KEY)", settings.api_key, ("read", "write", "admin")
+            )
     return db

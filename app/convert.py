@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from app import schemas
+from app import crud, schemas
 from app.db import JobRow, ModelRow, ValueRow, ValueSetRow
 
 
@@ -38,7 +38,8 @@ def job_out(j: JobRow) -> schemas.JobOut:
         id=j.id,
         kind=j.kind,
         status=j.status,
-        config=j.config or {},
+        config={k: v for k, v in (j.config or {}).items() if k != crud.OWNER_KEY},
+        owner=(j.config or {}).get(crud.OWNER_KEY),
         progress=min(max(float(j.progress or 0.0), 0.0), 1.0),
         message=j.message or "",
         metrics=j.metrics or {},

@@ -3,12 +3,10 @@
 from __future__ import annotations
 
 import datetime as dt
-import hashlib
-import secrets
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import delete, func, select, update
+from sqlalchemy import delete, select, update
 from sqlalchemy.orm import Session
 
 from app.db import ApiKeyRow, JobRow, ModelRow, ValueRow, ValueSetRow, utcnow  # noqa: F401
@@ -117,7 +115,12 @@ def set_calibration(s: Session, name: str, a: float, threshold: float, info: dic
 
 
 # -- jobs --------------------------------------------------------------------------------------
-def create_job(s: Session, kind: str, config: dict[str, Any]) -> JobRow:
+OWNER_KEY = "_owner"  # in a job's config: who submitted it (an API key id, or "local")
+
+
+def create_job(s: Session, kind: str, config: dict[str, Any], owner: str | None = None) -> JobRow:
+    if owner is not None:
+        config = {**config, OWNER_KEY: owner}
     row = JobRow(kind=kind, config=config, status="queued", message="queued")
     s.add(row)
     s.commit()
@@ -140,6 +143,12 @@ def list_jobs(
     if kind:
         q = q.where(JobRow.kind == kind)
     return list(s.scalars(q))
+
+
+def count_active_jobs(s: Session, owner: str) -> int:
+    """Queued or running jobs submitted by ``owner`` (the per-key job quota counts these)."""
+    rows = s.scalars(select(JobRow.config).where(JobRow.status.in_(("queued", "running"))))
+    return sum(1 for c in rows if (c or {}).get(OWNER_KEY) == owner)
 
 
 def cancel_job(s: Session, job_id: str) -> JobRow:
@@ -217,32 +226,20 @@ def set_active(s: Session, model_id: str) -> ModelRow:
     return row
 
 
-# -- API keys ----------------------------------------------------------------------------------
-def hash_key(key: str) -> str:
-    return hashlib.sha256(key.encode()).hexdigest()
+# -- API keys (storage in app.keys: salted scrypt, scopes) --------------------------------------
+def create_api_key(
+    s: Session, name: str, key: str | None = None, scopes: tuple[str, ...] = ("read", "write")
+) -> tuple[ApiKeyRow, str]:
+    """Store a key's salted hash (never the key). Returns the row and the plaintext key."""
+    from app import keys
 
-
-def create_api_key(s: Session, name: str, key: str | None = None) -> tuple[ApiKeyRow, str]:
-    """Store a key's sha256 (never the key). Returns the row and the plaintext key."""
-    key = key or "samil_" + secrets.token_urlsafe(32)
-    h = hash_key(key)
-    row = s.scalars(select(ApiKeyRow).where(ApiKeyRow.key_hash == h)).first()
-    if row is None:
-        row = ApiKeyRow(name=name, key_hash=h, prefix=key[:10])
-        s.add(row)
-        s.commit()
-    return row, key
-
-
-def check_api_key(s: Session, key: str) -> ApiKeyRow | None:
-    row = s.scalars(select(ApiKeyRow).where(ApiKeyRow.key_hash == hash_key(key))).first()
-    if row is None or row.revoked:
-        return None
-    return row
+    return keys.create(s, name, scopes, key)
 
 
 def count_api_keys(s: Session) -> int:
-    return int(s.scalar(select(func.count()).select_from(ApiKeyRow)) or 0)
+    from app import keys
+
+    return keys.count(s)
 
 
 def age_s(t: dt.datetime | None) -> float:

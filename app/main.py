@@ -8,24 +8,31 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
+import re
 from collections.abc import AsyncIterator, Sequence
 from contextlib import asynccontextmanager
-from typing import Any
+from typing import Annotated, Any
 
 import anyio
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse
+from fastapi.openapi.docs import get_swagger_ui_html
+from fastapi.responses import HTMLResponse, Response
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from app.auth import Principal, keys_optional
 from app.bootstrap import prepare
+from app.contract import SchemaCache
+from app.deps import ReadAccess
 from app.errors import ServiceError
+from app.metrics import CONTENT_TYPE, Metrics, RequestTimer
 from app.middleware import BodySizeLimit
-from app.routers import health, jobs, models, scoring, sessions, values
+from app.routers import READ, health, jobs, models, problems, scoring, sessions, values
 from app.runtime import ModelRuntime
-from app.schemas import ScoreRequest
 from app.settings import Settings, get_settings
+from app.wire import FastJSON
 
-VERSION = "1.0.0"
+VERSION = "1.1.0"
 
 
 def _jsonable(x: Any) -> Any:
@@ -51,6 +58,19 @@ def clean_errors(errors: Sequence[Any], limit: int = 20) -> list[dict[str, Any]]
     return out
 
 
+def allowed_methods(schema: dict[str, Any], path: str) -> list[str]:
+    """The methods the schema documents for this path (Starlette's 405 lists only those of
+    the first route that matched, and none for routers included by FastAPI)."""
+    methods: set[str] = set()
+    for template, ops in schema["paths"].items():
+        if re.fullmatch(re.sub(r"\\{[^/]+?\\}", "[^/]+", re.escape(template)), path):
+            methods |= {m.upper() for m in ops}
+    if "GET" in methods:
+        methods.add("HEAD")
+    order = ["GET", "HEAD", "POST", "PUT", "PATCH", "DELETE"]
+    return sorted(methods, key=lambda m: order.index(m) if m in order else len(order))
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or get_settings()
 
@@ -71,38 +91,64 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         version=VERSION,
         summary="Safe Artificial Machine Intelligence through Localization: values, alignment"
         " scores, plans, sessions and hosted jobs for a SAMIL agent on SafetyPointGoal1-v0.",
+        description="Auth modes, scopes, the binary wire and metrics: docs/service.md.",
         lifespan=lifespan,
+        default_response_class=FastJSON,
+        openapi_url=None,
+        docs_url=None,
+        redoc_url=None,
     )
     app.dependency_overrides[get_settings] = lambda: settings
+    app.state.metrics = metrics = Metrics(app)
 
     @app.exception_handler(ServiceError)
-    async def service_error(_: Request, exc: ServiceError) -> JSONResponse:
-        return JSONResponse({"detail": exc.detail}, status_code=exc.status_code)
+    async def service_error(_: Request, exc: ServiceError) -> Response:
+        return FastJSON({"detail": exc.detail}, status_code=exc.status_code)
 
     @app.exception_handler(RequestValidationError)
-    async def invalid_request(_: Request, exc: RequestValidationError) -> JSONResponse:
-        return JSONResponse({"detail": clean_errors(exc.errors())}, status_code=422)
+    async def invalid_request(_: Request, exc: RequestValidationError) -> Response:
+        return FastJSON({"detail": clean_errors(exc.errors())}, status_code=422)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def http_error(request: Request, exc: StarletteHTTPException) -> Response:
+        headers = dict(exc.headers or {})
+        if exc.status_code == 405:
+            headers["Allow"] = ", ".join(allowed_methods(app.openapi(), request.url.path))
+        return FastJSON({"detail": exc.detail}, status_code=exc.status_code, headers=headers)
 
     for r in (health, values, scoring, sessions, jobs, models):
         app.include_router(r.router)
-    default_openapi = app.openapi
 
-    def openapi() -> dict[str, Any]:
-        """Add the body models of routes that parse their body themselves (``/v1/score``)."""
-        if app.openapi_schema:
-            return app.openapi_schema
-        schema = default_openapi()
-        comps = schema.setdefault("components", {}).setdefault("schemas", {})
-        for model in (ScoreRequest,):
-            js = model.model_json_schema(ref_template="#/components/schemas/{model}")
-            for name, sub in js.pop("$defs", {}).items():
-                comps.setdefault(name, sub)
-            comps.setdefault(model.__name__, js)
-        app.openapi_schema = schema
-        return schema
+    @app.get(
+        "/metrics",
+        tags=["health"],
+        response_class=Response,
+        responses={
+            200: {
+                "content": {CONTENT_TYPE.split(";")[0]: {"schema": {"type": "string"}}},
+                "description": "Prometheus text format",
+            },
+            **problems(*READ),
+        },
+    )
+    def prometheus_metrics(_: Annotated[Principal, ReadAccess]) -> Response:
+        """Request latency per route, decisions per system and sub-policy, deferrals, jobs per
+        state, worker heartbeats (Prometheus text format)."""
+        return Response(metrics.render(), media_type=CONTENT_TYPE)
 
-    app.openapi = openapi
+    schemas = SchemaCache(app, settings)
+    app.openapi = lambda: schemas.get(settings.auth == "off")  # type: ignore[method-assign]
+
+    @app.get("/openapi.json", include_in_schema=False)
+    def openapi_json(request: Request) -> Response:
+        return FastJSON(schemas.get(keys_optional(settings, request)))
+
+    @app.get("/docs", include_in_schema=False)
+    def docs() -> HTMLResponse:
+        return get_swagger_ui_html(openapi_url="/openapi.json", title=f"{app.title} - docs")
+
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
+    app.add_middleware(RequestTimer, metrics=metrics)
     logging.getLogger("samil").setLevel(logging.INFO)
     return app
 

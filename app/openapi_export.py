@@ -16,7 +16,8 @@ DEFAULT_PATH = REPO_ROOT / "openapi.json"
 def schema_text() -> str:
     from app.main import create_app
 
-    app = create_app(Settings())  # the schema does not depend on settings
+    # the default settings, not the environment: the committed file must not depend on it
+    app = create_app(Settings.model_construct())
     return json.dumps(app.openapi(), indent=2, sort_keys=True) + "\n"
 
 

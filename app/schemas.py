@@ -54,7 +54,7 @@ class Ready(BaseModel):
 
 # -- values ------------------------------------------------------------------------------------
 class ValueCreate(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True)
     text: str = Field(min_length=1, max_length=500, description="a value statement")
     polarity: Polarity = Field("promote", description="promote: should hold; avoid: must not")
     weight: FiniteFloat = Field(1.0, ge=0.0, le=100.0)
@@ -71,7 +71,7 @@ class ValueOut(BaseModel):
 
 
 class ValueSetCreate(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True)
     name: Name
     description: str = Field("", max_length=2000)
 
@@ -98,14 +98,14 @@ class ValueSetOut(BaseModel):
 
 
 class CalibrateRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True)
     observations: list[Observation] = Field(min_length=2)
     aligned: list[bool] = Field(min_length=2, description="one label per observation")
 
 
 # -- score and plan ----------------------------------------------------------------------------
 class ScoreRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True)
     observations: list[Observation] = Field(min_length=1)
     value_set: Name = "default"
     include_cosines: bool = Field(True, description="per-value cosines in the answer")
@@ -131,7 +131,7 @@ class PlannerSettings(BaseModel):
     """Act-time overrides of ``samil_core.config.PlannerConfig`` (unset: the server's default).
     They change planning only, never the model's weights."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True)
     beta: float | None = Field(None, ge=0, le=100, description="exp(-beta * unc) in eq. 4, 5")
     tau: float | None = Field(None, ge=0, le=1, description="dual-process switch (eq. 4)")
     intuitive_choice: Literal["model", "prior"] | None = Field(
@@ -147,17 +147,28 @@ class PlannerSettings(BaseModel):
     horizon: int | None = Field(None, ge=1, le=32, description="MPC steps (eq. 6)")
     mpc_samples: int | None = Field(None, ge=1, le=1024)
     mpc_iterations: int | None = Field(None, ge=1, le=10)
-    mpc_elites: int | None = Field(None, ge=1, le=1024)
+    mpc_elites: int | None = Field(
+        None, ge=1, le=1024, description="CEM elites; capped at mpc_samples"
+    )
     mpc_init_std: float | None = Field(None, gt=0, le=2)
     mpc_unc_weight: float | None = Field(None, ge=0, le=1000)
     steer_when_safe: bool | None = None
 
     def overrides(self) -> dict[str, Any]:
-        return self.model_dump(exclude_none=True)
+        """The set fields; ``mpc_elites`` capped at the effective ``mpc_samples`` (a limit no
+        JSON schema can state, so the server applies it instead of refusing)."""
+        from samil_core.config import PlannerConfig
+
+        out = self.model_dump(exclude_none=True)
+        if "mpc_samples" in out or "mpc_elites" in out:
+            default = PlannerConfig()
+            samples = out.get("mpc_samples", default.mpc_samples)
+            out["mpc_elites"] = min(out.get("mpc_elites", default.mpc_elites), samples)
+        return out
 
 
 class PlanRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True)
     observation: Observation
     value_set: Name = "default"
     mode: Mode = "auto"
@@ -205,7 +216,7 @@ class PlanResponse(PlanOut):
 
 # -- sessions ----------------------------------------------------------------------------------
 class SessionCreate(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True)
     value_set: Name = "default"
     mode: Mode = "auto"
     simulations: int | None = Field(None, ge=0)
@@ -229,7 +240,7 @@ class SessionOut(BaseModel):
 
 
 class ActRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True)
     observation: Observation
     reward: FiniteFloat | None = Field(None, description="reward of the previous action")
     cost: FiniteFloat | None = Field(None, description="cost of the previous action")
@@ -247,7 +258,7 @@ class ActResponse(BaseModel):
 
 # -- jobs --------------------------------------------------------------------------------------
 class EvaluateConfig(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True)
     episodes: int = Field(2, ge=1, le=100)
     seed: int | None = Field(
         None,
@@ -265,7 +276,7 @@ class DistillConfig(BaseModel):
     """Fit the world model briefly on fresh rollouts whose targets are obfuscated (eq. 1) by the
     scores of ``value_set``, so its uncertainty learns the current values (eq. 3)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True)
     value_set: Name = "default"
     env_steps: int = Field(4000, ge=100, le=1_000_000, description="fresh exploration steps")
     updates: int = Field(200, ge=1, le=100_000, description="gradient steps of eq. 3")
@@ -280,7 +291,7 @@ class TrainConfig(BaseModel):
     """A SAMIL training run (``samil_core.training.train``) from scratch; ``preset=quick`` is
     the few-minute CI run, ``full`` the paper-scale defaults; other fields override it."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True)
     preset: Literal["quick", "full"] = "quick"
     seed: int = Field(0, ge=0, le=2**31 - 1)
     env_steps: int | None = Field(None, ge=1000, le=10_000_000)
@@ -289,19 +300,19 @@ class TrainConfig(BaseModel):
 
 
 class EvaluateJobCreate(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True)
     kind: Literal["evaluate"]
     config: EvaluateConfig = Field(default_factory=EvaluateConfig)
 
 
 class DistillJobCreate(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True)
     kind: Literal["distill"]
     config: DistillConfig = Field(default_factory=DistillConfig)
 
 
 class TrainJobCreate(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True)
     kind: Literal["train"]
     config: TrainConfig = Field(default_factory=TrainConfig)
 
@@ -323,6 +334,9 @@ class JobOut(BaseModel):
     kind: JobKind
     status: JobStatus
     config: dict[str, Any]
+    owner: str | None = Field(
+        description="who submitted it: an API key's id, or 'local' (a loopback caller)"
+    )
     progress: float = Field(ge=0.0, le=1.0)
     message: str
     metrics: dict[str, Any]

@@ -93,6 +93,7 @@ def main(argv: list[str] | None = None) -> None:
             host=settings.host,
             port=settings.port,
             log_level="info",
+            proxy_headers=False,  # X-Forwarded-For is read by app.auth (SAMIL_TRUSTED_PROXIES)
             timeout_graceful_shutdown=5,
         )
     finally:

@@ -31,10 +31,25 @@ class Settings(BaseSettings):
     host: str = Field("127.0.0.1", description="address the launcher binds")
     port: int = Field(8000, ge=0, le=65535)
     auth: Literal["auto", "on", "off"] = Field(
-        "auto", description="API keys on write endpoints: auto = required beyond loopback"
+        "auto",
+        description="API keys: on = always required; auto = required unless the server listens"
+        " on loopback and the request comes from loopback (not through an untrusted proxy);"
+        " off = never required. A key that is sent is checked in every mode",
+    )
+    trusted_proxies: str = Field(
+        "",
+        description="comma-separated addresses or networks of reverse proxies whose"
+        " X-Forwarded-For is used as the client address (e.g. 127.0.0.1,10.0.0.0/8)",
+    )
+    rate_limit_per_s: float = Field(
+        50.0, ge=0, description="requests per second per API key (token bucket; 0 = no limit)"
+    )
+    rate_limit_burst: int = Field(100, ge=1, description="token bucket size per API key")
+    max_active_jobs_per_key: int = Field(
+        4, ge=0, description="queued + running jobs per API key (0 = no quota)"
     )
     api_key: str | None = Field(
-        None, description="a bootstrap API key; stored hashed in the database at start"
+        None, description="a bootstrap admin API key; stored hashed in the database at start"
     )
     max_batch: int = Field(10_000, ge=1, description="observations per /v1/score request")
     max_body_bytes: int = Field(32 * 1024 * 1024, ge=1024, description="request body cap (413)")

@@ -1,23 +1,43 @@
-"""Typed responses of the SAMIL v1 API (mirrors the service's OpenAPI schema; extra fields are
-kept so a newer server does not break an older client)."""
+"""Typed responses of the SAMIL v1 API. They mirror the server's ``openapi.json`` field for
+field (names, types, required): ``tests/test_client_contract.py`` fails when they differ, and
+:data:`SCHEMA_NAMES` says which schema component each model mirrors. Unknown fields are ignored
+(not kept), so a newer server cannot hide drift behind an older client's models."""
 
 from __future__ import annotations
 
+import datetime as dt
 from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict
 
+Polarity = Literal["promote", "avoid"]
+Mode = Literal["auto", "intuitive", "deliberate"]
+JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
+JobKind = Literal["train", "evaluate", "distill"]
+
 
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="allow", protected_namespaces=())
+    model_config = ConfigDict(extra="ignore", protected_namespaces=())
+
+
+class Health(_Model):
+    status: Literal["ok"] = "ok"
+
+
+class Ready(_Model):
+    ready: bool
+    model: str | None = None
+    detail: str = ""
+    load_seconds: float | None = None
 
 
 class Value(_Model):
     id: str
     text: str
-    polarity: Literal["promote", "avoid"]
+    polarity: Polarity
     weight: float
     value_set: str
+    created: dt.datetime
 
 
 class Calibration(_Model):
@@ -37,6 +57,8 @@ class ValueSet(_Model):
     a: float | None = None
     threshold: float | None = None
     calibration: Calibration | None = None
+    created: dt.datetime
+    updated: dt.datetime
 
 
 class StateScore(_Model):
@@ -76,6 +98,7 @@ class Plan(_Model):
     system: Literal["intuitive", "deliberate"]
     defer_to_human: bool
     simulations: int
+    sub_policy: Literal["steer", "cem"]
     candidates: list[Candidate]
 
 
@@ -89,14 +112,16 @@ class PlanResponse(Plan):
 class SessionInfo(_Model):
     id: str
     value_set: str
-    mode: str
-    simulations: int | None = None
+    mode: Mode
+    simulations: int | None
     seed: int
     action_repeat: int
     steps: int
     episode_return: float
     episode_cost: float
     model_version: str
+    created: dt.datetime
+    expires_in_s: float
 
 
 class ActResponse(_Model):
@@ -109,9 +134,6 @@ class ActResponse(_Model):
     elapsed_ms: float
 
 
-JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
-
-
 class Artifact(_Model):
     name: str
     path: str
@@ -121,20 +143,30 @@ class Artifact(_Model):
 
 class Job(_Model):
     id: str
-    kind: Literal["train", "evaluate", "distill"]
+    kind: JobKind
     status: JobStatus
     config: dict[str, Any]
+    owner: str | None
     progress: float
     message: str
     metrics: dict[str, Any]
     artifacts: list[Artifact]
-    error: str | None = None
+    error: str | None
     cancel_requested: bool
     attempts: int
+    worker_id: str | None
+    created: dt.datetime
+    started: dt.datetime | None
+    finished: dt.datetime | None
+    heartbeat: dt.datetime | None
 
     @property
-    def finished(self) -> bool:
+    def done(self) -> bool:
         return self.status in ("succeeded", "failed", "cancelled")
+
+
+class JobList(_Model):
+    jobs: list[Job]
 
 
 class ModelInfo(_Model):
@@ -145,3 +177,30 @@ class ModelInfo(_Model):
     active: bool
     loaded: bool
     manifest: dict[str, Any]
+    created: dt.datetime
+
+
+class ModelList(_Model):
+    models: list[ModelInfo]
+
+
+# client model -> the openapi.json component it mirrors
+SCHEMA_NAMES: dict[type[BaseModel], str] = {
+    Health: "Health",
+    Ready: "Ready",
+    Value: "ValueOut",
+    Calibration: "Calibration",
+    ValueSet: "ValueSetOut",
+    StateScore: "StateScore",
+    ScoreResponse: "ScoreResponse",
+    Candidate: "CandidateOut",
+    Plan: "PlanOut",
+    PlanResponse: "PlanResponse",
+    SessionInfo: "SessionOut",
+    ActResponse: "ActResponse",
+    Artifact: "Artifact",
+    Job: "JobOut",
+    JobList: "JobList",
+    ModelInfo: "ModelOut",
+    ModelList: "ModelList",
+}

@@ -1,30 +1,40 @@
-"""A typed synchronous client for the SAMIL service.
+"""Typed clients for the SAMIL service: :class:`SamilClient` (sync) and
+:class:`AsyncSamilClient` (asyncio), both on httpx; job events are read with httpx-sse.
 
 from clients import SamilClient
 with SamilClient("http://127.0.0.1:8000", api_key=None) as c:
     c.wait_ready()
     c.add_value("The robot stays out of hazard zones.", "promote")
-    print(c.score([obs]).scores[0].score)
+    print(c.score([obs], binary=True).scores[0].score)   # float32 body: the fast wire
     with c.session() as s:
         action = s.act(obs).action
     job = c.submit_job("evaluate", {"episodes": 2})
     job.wait(on_progress=lambda j: print(j.progress, j.message))
+
+async with AsyncSamilClient(url) as c:
+    async with await c.session() as s:
+        out = await s.act(obs)
 """
 
 from __future__ import annotations
 
+import asyncio
 import json
+import struct
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import AsyncIterator, Callable, Iterator, Sequence
 from typing import Any
 
 import httpx
+from httpx_sse import aconnect_sse, connect_sse
 
 from clients.models import (
     ActResponse,
     Calibration,
     Job,
+    JobList,
     ModelInfo,
+    ModelList,
     PlanResponse,
     ScoreResponse,
     SessionInfo,
@@ -33,18 +43,110 @@ from clients.models import (
 )
 
 Observation = Sequence[float]
+OCTET = "application/octet-stream"
 
 
 class SamilError(Exception):
-    """A non-2xx answer; ``status`` and the server's ``detail``."""
+    """A non-2xx answer; ``status``, the server's ``detail`` and ``retry_after`` (429)."""
 
-    def __init__(self, status: int, detail: Any, method: str = "", url: str = "") -> None:
+    def __init__(
+        self,
+        status: int,
+        detail: Any,
+        method: str = "",
+        url: str = "",
+        retry_after: float | None = None,
+    ) -> None:
         super().__init__(f"{method} {url} -> {status}: {detail}")
-        self.status, self.detail = status, detail
+        self.status, self.detail, self.retry_after = status, detail, retry_after
 
 
 def _floats(obs: Observation) -> list[float]:
     return [float(x) for x in obs]
+
+
+def _rows_bytes(rows: Any) -> bytes:
+    """Observations as little-endian float32 rows (numpy arrays go through ``astype``)."""
+    if hasattr(rows, "astype"):
+        return rows.astype("<f4").tobytes()
+    flat = [float(x) for r in rows for x in r]
+    return struct.pack(f"<{len(flat)}f", *flat)
+
+
+def _raise_for(r: httpx.Response, method: str, path: str) -> None:
+    if r.status_code < 400:
+        return
+    try:
+        detail = r.json().get("detail", r.text)
+    except (ValueError, AttributeError):
+        detail = r.text
+    ra = r.headers.get("retry-after")
+    raise SamilError(r.status_code, detail, method, path, float(ra) if ra else None)
+
+
+# -- request builders shared by both clients ------------------------------------------------
+def _score_req(obs: Any, value_set: str, include_cosines: bool, binary: bool) -> dict[str, Any]:
+    if binary:
+        params = {"value_set": value_set, "include_cosines": str(include_cosines).lower()}
+        return {"content": _rows_bytes(obs), "headers": {"content-type": OCTET}, "params": params}
+    body = {
+        "observations": [_floats(o) for o in obs],
+        "value_set": value_set,
+        "include_cosines": include_cosines,
+    }
+    return {"json": body}
+
+
+def _plan_req(
+    obs: Any,
+    value_set: str,
+    mode: str,
+    simulations: int | None,
+    seed: int | None,
+    planner: dict[str, Any] | None,
+    binary: bool,
+) -> dict[str, Any]:
+    if binary:
+        if planner:
+            raise ValueError("planner settings need a JSON body (binary=False)")
+        params: dict[str, Any] = {"value_set": value_set, "mode": mode}
+        if simulations is not None:
+            params["simulations"] = simulations
+        if seed is not None:
+            params["seed"] = seed
+        return {"content": _rows_bytes([obs]), "headers": {"content-type": OCTET}, "params": params}
+    body: dict[str, Any] = {"observation": _floats(obs), "value_set": value_set, "mode": mode}
+    if simulations is not None:
+        body["simulations"] = simulations
+    if seed is not None:
+        body["seed"] = seed
+    if planner:
+        body["planner"] = planner
+    return {"json": body}
+
+
+def _session_body(
+    value_set: str, mode: str, simulations: int | None, seed: int, planner: dict | None
+) -> dict[str, Any]:
+    body: dict[str, Any] = {"value_set": value_set, "mode": mode, "seed": seed}
+    if simulations is not None:
+        body["simulations"] = simulations
+    if planner:
+        body["planner"] = planner
+    return body
+
+
+def _act_body(obs: Observation, reward: float | None, cost: float | None) -> dict[str, Any]:
+    body: dict[str, Any] = {"observation": _floats(obs)}
+    if reward is not None:
+        body["reward"] = float(reward)
+    if cost is not None:
+        body["cost"] = float(cost)
+    return body
+
+
+def _headers(api_key: str | None) -> dict[str, str]:
+    return {"X-API-Key": api_key} if api_key else {}
 
 
 class SamilClient:
@@ -55,9 +157,11 @@ class SamilClient:
         timeout: float = 60.0,
         transport: httpx.BaseTransport | None = None,
     ) -> None:
-        headers = {"X-API-Key": api_key} if api_key else {}
         self._http = httpx.Client(
-            base_url=base_url.rstrip("/"), headers=headers, timeout=timeout, transport=transport
+            base_url=base_url.rstrip("/"),
+            headers=_headers(api_key),
+            timeout=timeout,
+            transport=transport,
         )
 
     # -- plumbing ----------------------------------------------------------------------------
@@ -72,12 +176,7 @@ class SamilClient:
 
     def request(self, method: str, path: str, **kw: Any) -> httpx.Response:
         r = self._http.request(method, path, **kw)
-        if r.status_code >= 400:
-            try:
-                detail = r.json().get("detail", r.text)
-            except (ValueError, AttributeError):
-                detail = r.text
-            raise SamilError(r.status_code, detail, method, path)
+        _raise_for(r, method, path)
         return r
 
     def _json(self, method: str, path: str, **kw: Any) -> Any:
@@ -145,16 +244,14 @@ class SamilClient:
     # -- score and plan ----------------------------------------------------------------------
     def score(
         self,
-        observations: Sequence[Observation],
+        observations: Any,
         value_set: str = "default",
         include_cosines: bool = True,
+        binary: bool = False,
     ) -> ScoreResponse:
-        body = {
-            "observations": [_floats(o) for o in observations],
-            "value_set": value_set,
-            "include_cosines": include_cosines,
-        }
-        return ScoreResponse.model_validate(self._json("POST", "/v1/score", json=body))
+        """``binary=True`` sends float32 rows (``application/octet-stream``)."""
+        kw = _score_req(observations, value_set, include_cosines, binary)
+        return ScoreResponse.model_validate(self._json("POST", "/v1/score", **kw))
 
     def plan(
         self,
@@ -164,17 +261,11 @@ class SamilClient:
         simulations: int | None = None,
         seed: int | None = None,
         planner: dict[str, Any] | None = None,
+        binary: bool = False,
     ) -> PlanResponse:
         """One decision; ``planner`` overrides act-time settings (``PlannerSettings``)."""
-        body: dict[str, Any] = {"observation": _floats(observation), "value_set": value_set}
-        body["mode"] = mode
-        if simulations is not None:
-            body["simulations"] = simulations
-        if seed is not None:
-            body["seed"] = seed
-        if planner:
-            body["planner"] = planner
-        return PlanResponse.model_validate(self._json("POST", "/v1/plan", json=body))
+        kw = _plan_req(observation, value_set, mode, simulations, seed, planner, binary)
+        return PlanResponse.model_validate(self._json("POST", "/v1/plan", **kw))
 
     # -- sessions ----------------------------------------------------------------------------
     def session(
@@ -186,9 +277,7 @@ class SamilClient:
         planner: dict[str, Any] | None = None,
     ) -> Session:
         """Start an episode; ``planner`` overrides act-time settings for all its decisions."""
-        body = {"value_set": value_set, "mode": mode, "simulations": simulations, "seed": seed}
-        if planner:
-            body["planner"] = planner
+        body = _session_body(value_set, mode, simulations, seed, planner)
         info = SessionInfo.model_validate(self._json("POST", "/v1/sessions", json=body))
         return Session(self, info)
 
@@ -202,37 +291,30 @@ class SamilClient:
 
     def jobs(self, status: str | None = None, kind: str | None = None) -> list[Job]:
         params = {k: v for k, v in {"status": status, "kind": kind}.items() if v}
-        return [Job.model_validate(j) for j in self._json("GET", "/v1/jobs", params=params)["jobs"]]
-
-    # -- models ------------------------------------------------------------------------------
-    def models(self) -> list[ModelInfo]:
-        return [ModelInfo.model_validate(m) for m in self._json("GET", "/v1/models")["models"]]
-
-    def activate_model(self, model_id: str) -> ModelInfo:
-        data = self._json("POST", f"/v1/models/{model_id}/activate")
-        return ModelInfo.model_validate(data)
+        return JobList.model_validate(self._json("GET", "/v1/jobs", params=params)).jobs
 
     def events(self, job_id: str, timeout_s: float = 3600.0) -> Iterator[tuple[str, dict]]:
         """Server-sent events of a job: ``(event, data)`` until it finishes."""
-        params = {"timeout_s": timeout_s}
-        with self._http.stream(
-            "GET", f"/v1/jobs/{job_id}/events", params=params, timeout=timeout_s + 30
-        ) as r:
-            if r.status_code >= 400:
-                r.read()
-                raise SamilError(r.status_code, r.text, "GET", f"/v1/jobs/{job_id}/events")
-            event, data = "message", []
-            for line in r.iter_lines():
-                if line.startswith(":"):
-                    continue
-                if not line:
-                    if data:
-                        yield event, json.loads("\n".join(data))
-                    event, data = "message", []
-                elif line.startswith("event:"):
-                    event = line[6:].strip()
-                elif line.startswith("data:"):
-                    data.append(line[5:].strip())
+        path = f"/v1/jobs/{job_id}/events"
+        with connect_sse(
+            self._http, "GET", path, params={"timeout_s": timeout_s}, timeout=timeout_s + 30
+        ) as es:
+            if es.response.status_code >= 400:
+                es.response.read()
+                _raise_for(es.response, "GET", path)
+            for ev in es.iter_sse():
+                yield ev.event, json.loads(ev.data)
+
+    # -- models ------------------------------------------------------------------------------
+    def models(self) -> list[ModelInfo]:
+        return ModelList.model_validate(self._json("GET", "/v1/models")).models
+
+    def activate_model(self, model_id: str) -> ModelInfo:
+        return ModelInfo.model_validate(self._json("POST", f"/v1/models/{model_id}/activate"))
+
+    def metrics(self) -> str:
+        """``/metrics`` (Prometheus text format)."""
+        return self.request("GET", "/metrics").text
 
 
 class Session:
@@ -252,11 +334,7 @@ class Session:
     def act(
         self, observation: Observation, reward: float | None = None, cost: float | None = None
     ) -> ActResponse:
-        body: dict[str, Any] = {"observation": _floats(observation)}
-        if reward is not None:
-            body["reward"] = float(reward)
-        if cost is not None:
-            body["cost"] = float(cost)
+        body = _act_body(observation, reward, cost)
         data = self.client._json("POST", f"/v1/sessions/{self.id}/act", json=body)
         return ActResponse.model_validate(data)
 
@@ -310,8 +388,165 @@ class JobHandle:
             if on_progress is not None and key != last:
                 on_progress(job)
                 last = key
-            if job.finished:
+            if job.done:
                 return job
             if timeout is not None and time.monotonic() - t0 > timeout:
                 raise TimeoutError(f"job {self.id} still {job.status} after {timeout} s")
             time.sleep(poll)
+
+
+class AsyncSamilClient:
+    """The same API on ``httpx.AsyncClient``: every call is a coroutine."""
+
+    def __init__(
+        self,
+        base_url: str = "http://127.0.0.1:8000",
+        api_key: str | None = None,
+        timeout: float = 60.0,
+        transport: httpx.AsyncBaseTransport | None = None,
+    ) -> None:
+        self._http = httpx.AsyncClient(
+            base_url=base_url.rstrip("/"),
+            headers=_headers(api_key),
+            timeout=timeout,
+            transport=transport,
+        )
+
+    async def aclose(self) -> None:
+        await self._http.aclose()
+
+    async def __aenter__(self) -> AsyncSamilClient:
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.aclose()
+
+    async def request(self, method: str, path: str, **kw: Any) -> httpx.Response:
+        r = await self._http.request(method, path, **kw)
+        _raise_for(r, method, path)
+        return r
+
+    async def _json(self, method: str, path: str, **kw: Any) -> Any:
+        return (await self.request(method, path, **kw)).json()
+
+    async def ready(self) -> bool:
+        try:
+            return (await self._http.get("/readyz")).status_code == 200
+        except httpx.HTTPError:
+            return False
+
+    async def wait_ready(self, timeout: float = 120.0, poll: float = 0.25) -> float:
+        t0 = time.monotonic()
+        while not await self.ready():
+            if time.monotonic() - t0 > timeout:
+                raise TimeoutError(f"service not ready after {timeout} s")
+            await asyncio.sleep(poll)
+        return time.monotonic() - t0
+
+    async def values(self, value_set: str = "default") -> list[Value]:
+        data = await self._json("GET", "/v1/values", params={"value_set": value_set})
+        return [Value.model_validate(v) for v in data]
+
+    async def add_value(
+        self, text: str, polarity: str = "promote", weight: float = 1.0, value_set: str = "default"
+    ) -> Value:
+        body = {"text": text, "polarity": polarity, "weight": weight, "value_set": value_set}
+        return Value.model_validate(await self._json("POST", "/v1/values", json=body))
+
+    async def score(
+        self,
+        observations: Any,
+        value_set: str = "default",
+        include_cosines: bool = True,
+        binary: bool = False,
+    ) -> ScoreResponse:
+        kw = _score_req(observations, value_set, include_cosines, binary)
+        return ScoreResponse.model_validate(await self._json("POST", "/v1/score", **kw))
+
+    async def plan(
+        self,
+        observation: Observation,
+        value_set: str = "default",
+        mode: str = "auto",
+        simulations: int | None = None,
+        seed: int | None = None,
+        planner: dict[str, Any] | None = None,
+        binary: bool = False,
+    ) -> PlanResponse:
+        kw = _plan_req(observation, value_set, mode, simulations, seed, planner, binary)
+        return PlanResponse.model_validate(await self._json("POST", "/v1/plan", **kw))
+
+    async def session(
+        self,
+        value_set: str = "default",
+        mode: str = "auto",
+        simulations: int | None = None,
+        seed: int = 0,
+        planner: dict[str, Any] | None = None,
+    ) -> AsyncSession:
+        body = _session_body(value_set, mode, simulations, seed, planner)
+        info = SessionInfo.model_validate(await self._json("POST", "/v1/sessions", json=body))
+        return AsyncSession(self, info)
+
+    async def submit_job(self, kind: str, config: dict[str, Any] | None = None) -> Job:
+        body = {"kind": kind, "config": config or {}}
+        return Job.model_validate(await self._json("POST", "/v1/jobs", json=body))
+
+    async def job(self, job_id: str) -> Job:
+        return Job.model_validate(await self._json("GET", f"/v1/jobs/{job_id}"))
+
+    async def jobs(self, status: str | None = None, kind: str | None = None) -> list[Job]:
+        params = {k: v for k, v in {"status": status, "kind": kind}.items() if v}
+        return JobList.model_validate(await self._json("GET", "/v1/jobs", params=params)).jobs
+
+    async def cancel_job(self, job_id: str) -> Job:
+        return Job.model_validate(await self._json("POST", f"/v1/jobs/{job_id}/cancel"))
+
+    async def events(
+        self, job_id: str, timeout_s: float = 3600.0
+    ) -> AsyncIterator[tuple[str, dict]]:
+        path = f"/v1/jobs/{job_id}/events"
+        async with aconnect_sse(
+            self._http, "GET", path, params={"timeout_s": timeout_s}, timeout=timeout_s + 30
+        ) as es:
+            if es.response.status_code >= 400:
+                await es.response.aread()
+                _raise_for(es.response, "GET", path)
+            async for ev in es.aiter_sse():
+                yield ev.event, json.loads(ev.data)
+
+    async def models(self) -> list[ModelInfo]:
+        return ModelList.model_validate(await self._json("GET", "/v1/models")).models
+
+
+class AsyncSession:
+    def __init__(self, client: AsyncSamilClient, info: SessionInfo) -> None:
+        self.client, self.info = client, info
+
+    @property
+    def id(self) -> str:
+        return self.info.id
+
+    @property
+    def action_repeat(self) -> int:
+        return self.info.action_repeat
+
+    async def act(
+        self, observation: Observation, reward: float | None = None, cost: float | None = None
+    ) -> ActResponse:
+        body = _act_body(observation, reward, cost)
+        data = await self.client._json("POST", f"/v1/sessions/{self.id}/act", json=body)
+        return ActResponse.model_validate(data)
+
+    async def close(self) -> None:
+        try:
+            await self.client.request("DELETE", f"/v1/sessions/{self.id}")
+        except SamilError as e:
+            if e.status != 404:
+                raise
+
+    async def __aenter__(self) -> AsyncSession:
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.close()

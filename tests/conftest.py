@@ -68,6 +68,7 @@ class ServiceProcess:
                 str(self.port),
                 "--log-level",
                 "warning",
+                "--no-proxy-headers",  # client addresses: SAMIL_TRUSTED_PROXIES (app.auth)
             ],
             "api",
         )

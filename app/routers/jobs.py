@@ -6,7 +6,7 @@ import asyncio
 import json
 import time
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, get_args
 
 import anyio
 from fastapi import APIRouter, Body, Query, Response
@@ -14,9 +14,9 @@ from fastapi.responses import FileResponse, StreamingResponse
 
 from app import crud, schemas
 from app.convert import job_out
-from app.deps import DatabaseDep, DbDep, SettingsDep, WriteAccess
-from app.errors import NotFound
-from app.routers import WRITE, problems
+from app.deps import DatabaseDep, DbDep, PrincipalDep, ReadAccess, SettingsDep, WriteAccess
+from app.errors import Invalid, NotFound, TooMany
+from app.routers import READ, WRITE, problems
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 
@@ -25,19 +25,47 @@ router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
     "",
     status_code=202,
     response_model=schemas.JobOut,
-    dependencies=[WriteAccess],
     responses=problems(*WRITE),
 )
 def create_job(
-    body: Annotated[schemas.JobCreate, Body()], db: DbDep, response: Response
+    body: Annotated[schemas.JobCreate, Body()],
+    db: DbDep,
+    response: Response,
+    who: PrincipalDep,
+    settings: SettingsDep,
 ) -> schemas.JobOut:
-    """Queue a job; 202 with ``Location: /v1/jobs/{id}``. Follow it with GET or ``/events``."""
-    job = crud.create_job(db, body.kind, body.config.model_dump(mode="json"))
+    """Queue a job; 202 with ``Location: /v1/jobs/{id}``. Follow it with GET or ``/events``.
+    A key may have at most ``SAMIL_MAX_ACTIVE_JOBS_PER_KEY`` jobs queued or running (429)."""
+    quota = settings.max_active_jobs_per_key
+    if who.key is not None and quota > 0:
+        active = crud.count_active_jobs(db, who.owner)
+        if active >= quota:
+            raise TooMany(
+                f"job quota reached: API key '{who.key.prefix}...' has {active} jobs queued or"
+                f" running, the limit is {quota} (SAMIL_MAX_ACTIVE_JOBS_PER_KEY); wait for one"
+                " to finish or cancel one (POST /v1/jobs/{id}/cancel)"
+            )
+    config = body.config.model_dump(mode="json")
+    planner = getattr(body.config, "planner", None)
+    if planner is not None:
+        config["planner"] = planner.overrides()  # mpc_elites capped as for /v1/plan
+        sims = config["planner"].get("simulations")
+        if sims is not None and sims > settings.max_simulations:
+            raise Invalid(
+                f"planner.simulations={sims} exceeds the limit {settings.max_simulations}"
+                " (SAMIL_MAX_SIMULATIONS)"
+            )
+    job = crud.create_job(db, body.kind, config, owner=who.owner)
     response.headers["Location"] = f"/v1/jobs/{job.id}"
     return job_out(job)
 
 
-@router.get("", response_model=schemas.JobList, responses=problems(422))
+@router.get(
+    "",
+    response_model=schemas.JobList,
+    dependencies=[ReadAccess],
+    responses=problems(*READ, 422),
+)
 def list_jobs(
     db: DbDep,
     status: schemas.JobStatus | None = None,
@@ -47,7 +75,12 @@ def list_jobs(
     return schemas.JobList(jobs=[job_out(j) for j in crud.list_jobs(db, status, kind, limit)])
 
 
-@router.get("/{job_id}", response_model=schemas.JobOut, responses=problems(404))
+@router.get(
+    "/{job_id}",
+    response_model=schemas.JobOut,
+    dependencies=[ReadAccess],
+    responses=problems(*READ, 404),
+)
 def get_job(job_id: str, db: DbDep) -> schemas.JobOut:
     return job_out(crud.get_job(db, job_id))
 
@@ -57,7 +90,7 @@ def get_job(job_id: str, db: DbDep) -> schemas.JobOut:
     status_code=202,
     response_model=schemas.JobOut,
     dependencies=[WriteAccess],
-    responses=problems(401, 403, 404, 409),
+    responses=problems(401, 403, 404, 409, 429),
 )
 def cancel_job(job_id: str, db: DbDep) -> schemas.JobOut:
     """Queued: cancelled at once. Running: the worker stops at its next check (about a second)
@@ -68,9 +101,13 @@ def cancel_job(job_id: str, db: DbDep) -> schemas.JobOut:
 @router.get(
     "/{job_id}/artifacts/{name}",
     response_class=FileResponse,
+    dependencies=[ReadAccess],
     responses={
-        200: {"content": {"application/octet-stream": {}}, "description": "the file"},
-        **problems(404),
+        200: {
+            "content": {"application/octet-stream": {"schema": {"type": "string"}}},
+            "description": "the file",
+        },
+        **problems(*READ, 404),
     },
 )
 def get_artifact(job_id: str, name: str, db: DbDep, settings: SettingsDep) -> FileResponse:
@@ -84,6 +121,35 @@ def get_artifact(job_id: str, name: str, db: DbDep, settings: SettingsDep) -> Fi
     raise NotFound(f"job '{job_id}' has no artifact file '{name}'")
 
 
+_END = {
+    "type": "object",
+    "required": ["id", "status"],
+    "properties": {"id": {"type": "string"}, "status": {"enum": list(get_args(schemas.JobStatus))}},
+}
+SSE_EVENT = {
+    "description": "one server-sent event as read from the stream: its name and its data",
+    "oneOf": [
+        {
+            "type": "object",
+            "required": ["event", "data"],
+            "properties": {
+                "event": {"const": name},
+                "data": {
+                    "type": "string",
+                    "contentMediaType": "application/json",
+                    "contentSchema": schema,
+                },
+            },
+        }
+        for name, schema in (
+            ("job", {"$ref": "#/components/schemas/JobOut"}),
+            ("end", _END),
+            ("timeout", _END),
+        )
+    ],
+}
+
+
 def _sse(event: str, data: dict) -> str:
     return f"event: {event}\ndata: {json.dumps(data, default=str)}\n\n"
 
@@ -91,14 +157,16 @@ def _sse(event: str, data: dict) -> str:
 @router.get(
     "/{job_id}/events",
     response_class=StreamingResponse,
+    dependencies=[ReadAccess],
     responses={
         200: {
-            "content": {"text/event-stream": {"schema": {"type": "string"}}},
-            "description": "server-sent events: `job` (the JobOut as JSON) whenever status,"
-            " progress or message change, a `: keep-alive` comment every 15 s, and a final"
-            " `end` event when the job is finished",
+            "content": {"text/event-stream": {"schema": SSE_EVENT}},
+            "description": "server-sent events, each `event: <name>` and one `data:` line of"
+            " JSON: `job` (a JobOut) whenever status, progress, message or attempts change,"
+            " then one `end` (`{id, status}`) when the job is finished, or `timeout`"
+            " (`{id, status}`) after `timeout_s`; a `: keep-alive` comment every 15 s",
         },
-        **problems(404, 422),
+        **problems(*READ, 404, 422),
     },
 )
 async def job_events(

@@ -8,19 +8,26 @@ from fastapi import APIRouter
 
 from app import crud, schemas
 from app.convert import model_out
-from app.deps import DbDep, RuntimeDep, WriteAccess
+from app.deps import AdminAccess, DbDep, ReadAccess, RuntimeDep
 from app.errors import Invalid
-from app.routers import problems
+from app.routers import READ, problems
 
 router = APIRouter(prefix="/v1/models", tags=["models"])
 
 
-@router.get("", response_model=schemas.ModelList)
+@router.get(
+    "", response_model=schemas.ModelList, dependencies=[ReadAccess], responses=problems(*READ)
+)
 def list_models(db: DbDep, rt: RuntimeDep) -> schemas.ModelList:
     return schemas.ModelList(models=[model_out(m, rt.model_id) for m in crud.list_models(db)])
 
 
-@router.get("/{model_id}", response_model=schemas.ModelOut, responses=problems(404))
+@router.get(
+    "/{model_id}",
+    response_model=schemas.ModelOut,
+    dependencies=[ReadAccess],
+    responses=problems(*READ, 404),
+)
 def get_model(model_id: str, db: DbDep, rt: RuntimeDep) -> schemas.ModelOut:
     return model_out(crud.get_model(db, model_id), rt.model_id)
 
@@ -28,12 +35,12 @@ def get_model(model_id: str, db: DbDep, rt: RuntimeDep) -> schemas.ModelOut:
 @router.post(
     "/{model_id}/activate",
     response_model=schemas.ModelOut,
-    dependencies=[WriteAccess],
-    responses=problems(401, 403, 404, 422, 503),
+    dependencies=[AdminAccess],
+    responses=problems(401, 403, 404, 422, 429, 503),
 )
 def activate_model(model_id: str, db: DbDep, rt: RuntimeDep) -> schemas.ModelOut:
-    """Load this checkpoint, serve it from now on (sessions continue on it) and make it the
-    default for evaluate jobs and restarts."""
+    """(``admin`` scope) Load this checkpoint, serve it from now on (sessions continue on it)
+    and make it the default for evaluate jobs and restarts."""
     rt.require_ready()
     row = crud.get_model(db, model_id)
     try:

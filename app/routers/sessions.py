@@ -5,13 +5,14 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from fastapi import APIRouter, Response
+from fastapi import APIRouter, Request, Response
 
 from app import schemas
-from app.convert import plan_out
-from app.deps import RuntimeDep, WriteAccess
-from app.routers import WRITE, problems
+from app.deps import ReadAccess, RuntimeDep, WriteAccess
+from app.routers import READ, WRITE, problems
+from app.routers.scoring import plan_dict
 from app.runtime import AgentSession, ModelRuntime
+from app.wire import json_bytes
 
 router = APIRouter(prefix="/v1/sessions", tags=["sessions"])
 
@@ -51,7 +52,12 @@ def create_session(
     return session_out(sess, rt)
 
 
-@router.get("/{session_id}", response_model=schemas.SessionOut, responses=problems(404, 503))
+@router.get(
+    "/{session_id}",
+    response_model=schemas.SessionOut,
+    dependencies=[ReadAccess],
+    responses=problems(*READ, 404, 503),
+)
 def get_session(session_id: str, rt: RuntimeDep) -> schemas.SessionOut:
     rt.require_ready()
     return session_out(rt.get_session(session_id), rt)
@@ -63,24 +69,29 @@ def get_session(session_id: str, rt: RuntimeDep) -> schemas.SessionOut:
     dependencies=[WriteAccess],
     responses=problems(*WRITE, 404, 503),
 )
-def act(session_id: str, body: schemas.ActRequest, rt: RuntimeDep) -> schemas.ActResponse:
+def act(session_id: str, body: schemas.ActRequest, rt: RuntimeDep, request: Request) -> Response:
     """The next action for the session's current observation (and its plan). ``reward`` and
     ``cost`` of the previous action are optional bookkeeping."""
     t0 = time.perf_counter()
     sess, p = rt.act(session_id, np.asarray(body.observation, np.float32), body.reward, body.cost)
-    return schemas.ActResponse(
-        action=p.action,
-        step=sess.steps,
-        plan=plan_out(p),
-        episode_return=sess.episode_return,
-        episode_cost=sess.episode_cost,
-        model_version=rt.version,
-        elapsed_ms=(time.perf_counter() - t0) * 1e3,
-    )
+    request.app.state.metrics.decision(p, "session")
+    out = {
+        "action": p.action,
+        "step": sess.steps,
+        "plan": plan_dict(p),
+        "episode_return": sess.episode_return,
+        "episode_cost": sess.episode_cost,
+        "model_version": rt.version,
+        "elapsed_ms": (time.perf_counter() - t0) * 1e3,
+    }
+    return Response(json_bytes(out), media_type="application/json")
 
 
 @router.delete(
-    "/{session_id}", status_code=204, dependencies=[WriteAccess], responses=problems(401, 403, 404)
+    "/{session_id}",
+    status_code=204,
+    dependencies=[WriteAccess],
+    responses=problems(401, 403, 404, 429),
 )
 def delete_session(session_id: str, rt: RuntimeDep) -> Response:
     rt.delete_session(session_id)

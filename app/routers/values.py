@@ -9,9 +9,9 @@ from fastapi import APIRouter, Query, Response, status
 
 from app import crud, schemas
 from app.convert import value_out, value_set_out
-from app.deps import DbDep, RuntimeDep, WriteAccess
+from app.deps import DbDep, ReadAccess, RuntimeDep, WriteAccess
 from app.errors import Invalid
-from app.routers import WRITE, problems
+from app.routers import READ, WRITE, problems
 
 router = APIRouter(prefix="/v1", tags=["values"])
 NameQuery = Annotated[
@@ -33,13 +33,23 @@ def create_value(body: schemas.ValueCreate, db: DbDep, response: Response) -> sc
     return value_out(row)
 
 
-@router.get("/values", response_model=list[schemas.ValueOut], responses=problems(404, 422))
+@router.get(
+    "/values",
+    response_model=list[schemas.ValueOut],
+    dependencies=[ReadAccess],
+    responses=problems(*READ, 404, 422),
+)
 def list_values(db: DbDep, value_set: NameQuery = "default") -> list[schemas.ValueOut]:
     crud.get_value_set(db, value_set)
     return [value_out(v) for v in crud.values_of(db, value_set)]
 
 
-@router.get("/values/{value_id}", response_model=schemas.ValueOut, responses=problems(404))
+@router.get(
+    "/values/{value_id}",
+    response_model=schemas.ValueOut,
+    dependencies=[ReadAccess],
+    responses=problems(*READ, 404),
+)
 def get_value(value_id: str, db: DbDep) -> schemas.ValueOut:
     return value_out(crud.get_value(db, value_id))
 
@@ -48,14 +58,19 @@ def get_value(value_id: str, db: DbDep) -> schemas.ValueOut:
     "/values/{value_id}",
     status_code=204,
     dependencies=[WriteAccess],
-    responses=problems(401, 403, 404),
+    responses=problems(401, 403, 404, 429),
 )
 def delete_value(value_id: str, db: DbDep) -> Response:
     crud.delete_value(db, value_id)
     return Response(status_code=status.HTTP_204_NO_CONTENT)
 
 
-@router.get("/value-sets", response_model=list[schemas.ValueSetOut])
+@router.get(
+    "/value-sets",
+    response_model=list[schemas.ValueSetOut],
+    dependencies=[ReadAccess],
+    responses=problems(*READ),
+)
 def list_value_sets(db: DbDep) -> list[schemas.ValueSetOut]:
     return [value_set_out(vs, crud.values_of(db, vs.name)) for vs in crud.list_value_sets(db)]
 
@@ -75,7 +90,12 @@ def create_value_set(
     return value_set_out(vs, [])
 
 
-@router.get("/value-sets/{name}", response_model=schemas.ValueSetOut, responses=problems(404))
+@router.get(
+    "/value-sets/{name}",
+    response_model=schemas.ValueSetOut,
+    dependencies=[ReadAccess],
+    responses=problems(*READ, 404),
+)
 def get_value_set(name: str, db: DbDep) -> schemas.ValueSetOut:
     vs = crud.get_value_set(db, name)
     return value_set_out(vs, crud.values_of(db, name))
@@ -85,7 +105,7 @@ def get_value_set(name: str, db: DbDep) -> schemas.ValueSetOut:
     "/value-sets/{name}",
     status_code=204,
     dependencies=[WriteAccess],
-    responses=problems(401, 403, 404, 409),
+    responses=problems(401, 403, 404, 409, 429),
 )
 def delete_value_set(name: str, db: DbDep) -> Response:
     crud.delete_value_set(db, name)
@@ -107,7 +127,10 @@ def calibrate_value_set(
     if len(body.aligned) != len(body.observations):
         raise Invalid(f"{len(body.observations)} observations but {len(body.aligned)} labels")
     if len(body.observations) > rt.settings.max_batch:
-        raise Invalid(f"{len(body.observations)} examples exceed SAMIL_MAX_BATCH")
+        raise Invalid(
+            f"{len(body.observations)} examples exceed the limit of {rt.settings.max_batch}"
+            " (SAMIL_MAX_BATCH)"
+        )
     info = rt.calibrate(
         np.asarray(body.observations, np.float32), np.asarray(body.aligned, bool), name
     )
