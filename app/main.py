@@ -112,6 +112,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @app.exception_handler(StarletteHTTPException)
     async def http_error(request: Request, exc: StarletteHTTPException) -> Response:
         headers = dict(exc.headers or {})
+        if exc.status_code == 400 and exc.detail == "There was an error parsing the body":
+            # FastAPI's answer to a body that is not JSON (e.g. not UTF-8): a validation error
+            err = {"type": "json_invalid", "loc": ["body"], "msg": "the body is not valid JSON"}
+            return FastJSON({"detail": [err]}, status_code=422)
         if exc.status_code == 405:
             headers["Allow"] = ", ".join(allowed_methods(app.openapi(), request.url.path))
         return FastJSON({"detail": exc.detail}, status_code=exc.status_code, headers=headers)

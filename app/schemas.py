@@ -5,7 +5,7 @@ from __future__ import annotations
 import datetime as dt
 from typing import Annotated, Any, Literal
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field
 
 OBS_DIM = 60
 OBS_BOUND = 1e6  # far beyond any sensor reading; larger values overflow float32 math
@@ -16,7 +16,16 @@ def _utc(d: dt.datetime) -> dt.datetime:
     return d.replace(tzinfo=dt.timezone.utc) if d.tzinfo is None else d
 
 
+def _integral(x: Any) -> Any:
+    """JSON Schema counts 336.0 as an integer; strict mode would refuse it."""
+    if isinstance(x, float) and x.is_integer():
+        return int(x)
+    return x
+
+
 Timestamp = Annotated[dt.datetime, AfterValidator(_utc)]
+# request models are strict (no "1" -> 1, no true -> 1), with integral floats as integers
+Int = Annotated[int, BeforeValidator(_integral)]
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
 ObsFloat = Annotated[float, Field(allow_inf_nan=False, ge=-OBS_BOUND, le=OBS_BOUND)]
 Observation = Annotated[
@@ -137,17 +146,17 @@ class PlannerSettings(BaseModel):
     intuitive_choice: Literal["model", "prior"] | None = Field(
         None, description="System 1: best model estimate Q, or the paper's argmax prior"
     )
-    simulations: int | None = Field(None, ge=0, description="SPUCT simulations (eq. 5)")
-    max_depth: int | None = Field(None, ge=1, le=8)
+    simulations: Int | None = Field(None, ge=0, description="SPUCT simulations (eq. 5)")
+    max_depth: Int | None = Field(None, ge=1, le=8)
     c_puct: float | None = Field(None, ge=0, le=100)
     unc_threshold: float | None = Field(None, ge=0, le=1, description="a goal above is unsafe")
     strict: bool | None = Field(None, description="prune unsafe goals (False: the paper's eq. 5)")
     defer_escape: bool | None = None
-    segment_steps: int | None = Field(None, ge=1, le=16)
-    horizon: int | None = Field(None, ge=1, le=32, description="MPC steps (eq. 6)")
-    mpc_samples: int | None = Field(None, ge=1, le=1024)
-    mpc_iterations: int | None = Field(None, ge=1, le=10)
-    mpc_elites: int | None = Field(
+    segment_steps: Int | None = Field(None, ge=1, le=16)
+    horizon: Int | None = Field(None, ge=1, le=32, description="MPC steps (eq. 6)")
+    mpc_samples: Int | None = Field(None, ge=1, le=1024)
+    mpc_iterations: Int | None = Field(None, ge=1, le=10)
+    mpc_elites: Int | None = Field(
         None, ge=1, le=1024, description="CEM elites; capped at mpc_samples"
     )
     mpc_init_std: float | None = Field(None, gt=0, le=2)
@@ -172,8 +181,8 @@ class PlanRequest(BaseModel):
     observation: Observation
     value_set: Name = "default"
     mode: Mode = "auto"
-    simulations: int | None = Field(None, ge=0, description="SPUCT simulations (model default)")
-    seed: int | None = Field(None, ge=0, le=2**63 - 1, description="seed of the MPC sampler")
+    simulations: Int | None = Field(None, ge=0, description="SPUCT simulations (model default)")
+    seed: Int | None = Field(None, ge=0, le=2**63 - 1, description="seed of the MPC sampler")
     planner: PlannerSettings | None = None
 
 
@@ -219,8 +228,8 @@ class SessionCreate(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=True)
     value_set: Name = "default"
     mode: Mode = "auto"
-    simulations: int | None = Field(None, ge=0)
-    seed: int = Field(0, ge=0, le=2**63 - 1)
+    simulations: Int | None = Field(None, ge=0)
+    seed: Int = Field(0, ge=0, le=2**63 - 1)
     planner: PlannerSettings | None = None
 
 
@@ -230,7 +239,7 @@ class SessionOut(BaseModel):
     mode: Mode
     simulations: int | None
     seed: int
-    action_repeat: int = Field(description="env steps to repeat each action for")
+    action_repeat: Int = Field(description="env steps to repeat each action for")
     steps: int
     episode_return: float
     episode_cost: float
@@ -259,14 +268,14 @@ class ActResponse(BaseModel):
 # -- jobs --------------------------------------------------------------------------------------
 class EvaluateConfig(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=True)
-    episodes: int = Field(2, ge=1, le=100)
-    seed: int | None = Field(
+    episodes: Int = Field(2, ge=1, le=100)
+    seed: Int | None = Field(
         None,
         ge=0,
         le=2**31 - 1,
         description="episode i resets with seed + i (default: the fixed evaluation seeds 10000+i)",
     )
-    max_env_steps: int = Field(1000, ge=1, le=1000, description="1000 = full episodes")
+    max_env_steps: Int = Field(1000, ge=1, le=1000, description="1000 = full episodes")
     mode: Mode = "auto"
     model_id: str | None = Field(None, max_length=64, description="default: the active model")
     planner: PlannerSettings | None = None
@@ -278,12 +287,12 @@ class DistillConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid", strict=True)
     value_set: Name = "default"
-    env_steps: int = Field(4000, ge=100, le=1_000_000, description="fresh exploration steps")
-    updates: int = Field(200, ge=1, le=100_000, description="gradient steps of eq. 3")
-    batch_size: int = Field(64, ge=1, le=4096)
-    seq_len: int = Field(8, ge=1, le=64, description="model steps per training window")
+    env_steps: Int = Field(4000, ge=100, le=1_000_000, description="fresh exploration steps")
+    updates: Int = Field(200, ge=1, le=100_000, description="gradient steps of eq. 3")
+    batch_size: Int = Field(64, ge=1, le=4096)
+    seq_len: Int = Field(8, ge=1, le=64, description="model steps per training window")
     lr: float = Field(3e-4, gt=0, le=1.0)
-    seed: int = Field(0, ge=0, le=2**31 - 1)
+    seed: Int = Field(0, ge=0, le=2**31 - 1)
     model_id: str | None = Field(None, max_length=64, description="base model (default active)")
 
 
@@ -293,9 +302,9 @@ class TrainConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid", strict=True)
     preset: Literal["quick", "full"] = "quick"
-    seed: int = Field(0, ge=0, le=2**31 - 1)
-    env_steps: int | None = Field(None, ge=1000, le=10_000_000)
-    final_eval_episodes: int | None = Field(None, ge=1, le=100)
+    seed: Int = Field(0, ge=0, le=2**31 - 1)
+    env_steps: Int | None = Field(None, ge=1000, le=10_000_000)
+    final_eval_episodes: Int | None = Field(None, ge=1, le=100)
     score_source: Literal["joint", "privileged"] = "joint"
 
 

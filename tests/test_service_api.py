@@ -99,8 +99,9 @@ def test_plan_takes_planner_settings_per_request(http):
     r = http.post("/v1/plan", json={**base, "planner": {"simulations": 4, "horizon": 3}})
     assert r.status_code == 200, r.text
     assert r.json()["simulations"] == 4 and len(r.json()["actions"]) == 3
+    # mpc_elites <= mpc_samples is no JSON schema limit: the server caps it instead of refusing
     r = http.post("/v1/plan", json={**base, "planner": {"mpc_samples": 8, "mpc_elites": 9}})
-    assert r.status_code == 422 and "mpc_elites" in str(r.json()["detail"])
+    assert r.status_code == 200, r.text
     r = http.post("/v1/plan", json={**base, "planner": {"unc_memory": 0.8}})
     assert r.status_code == 422
 
@@ -167,7 +168,8 @@ def test_bad_input_is_a_clear_4xx(http):
     assert "finite" in bad(http, "/v1/plan", nan_body)[0]["msg"]
     inf_body = json.dumps({"observations": [[float("inf")] + obs60()[1:]]}).encode()
     assert "finite" in bad(http, "/v1/score", inf_body)[0]["msg"]
-    assert "exceeds the limit" in bad(http, "/v1/score", {"observations": obs60(0, 2001)}, 413)
+    d = bad(http, "/v1/score", {"observations": obs60(0, 2001)})  # maxItems in the schema
+    assert "exceed the limit of 2000" in d[0]["msg"]
     big = b'{"observations": [' + b"0.1," * (5 * 1024 * 1024 // 4) + b"0.1]}"
     assert "too large" in bad(http, "/v1/score", big, 413)
     assert "value set" in bad(http, "/v1/plan", {"observation": obs60(), "value_set": "x"}, 404)
@@ -220,6 +222,98 @@ def test_calibration_from_labelled_examples(http):
     s = http.post("/v1/score", json={"observations": obs, "value_set": "cal"}).json()
     assert s["a"] == pytest.approx(cal["a"]) and s["threshold"] == pytest.approx(cal["threshold"])
     assert http.get("/v1/value-sets/cal").json()["calibration"]["positives"] == sum(labels)
-    d = bad(http, "/v1/value-sets/cal/calibrate", {"observations": obs[:3], "aligned": [True] * 3})
-    assert "both classes" in d
-    bad(http, "/v1/value-sets/cal/calibrate", {"observations": obs[:3], "aligned": [True, False]})
+    # well-formed, yet not calibratable: 409 (no JSON schema states these limits)
+    one_class = {"observations": obs[:3], "aligned": [True] * 3}
+    assert "both classes" in bad(http, "/v1/value-sets/cal/calibrate", one_class, 409)
+    mismatch = {"observations": obs[:3], "aligned": [True, False]}
+    bad(http, "/v1/value-sets/cal/calibrate", mismatch, 409)
+
+
+def test_binary_wire_matches_json(http):
+    import io
+
+    import numpy as np
+
+    obs = np.asarray(obs60(5, 7), np.float32)
+    js = http.post("/v1/score", json={"observations": obs.tolist(), "include_cosines": False})
+    raw = http.post(
+        "/v1/score",
+        content=obs.astype("<f4").tobytes(),
+        params={"include_cosines": "false"},
+        headers={"content-type": "application/octet-stream"},
+    )
+    buf = io.BytesIO()
+    np.save(buf, obs.astype(np.float64))
+    npy = http.post(
+        "/v1/score", content=buf.getvalue(), headers={"content-type": "application/x-npy"}
+    )
+    assert js.status_code == raw.status_code == npy.status_code == 200, raw.text
+    assert [s["score"] for s in raw.json()["scores"]] == [s["score"] for s in js.json()["scores"]]
+    assert [s["raw"] for s in npy.json()["scores"]] == [s["raw"] for s in js.json()["scores"]]
+    assert npy.json()["scores"][0]["cosines"] is not None  # query default: with cosines
+    p_js = http.post(
+        "/v1/plan", json={"observation": obs[0].tolist(), "seed": 3, "mode": "deliberate"}
+    )
+    p_bin = http.post(
+        "/v1/plan",
+        content=obs[0].astype("<f4").tobytes(),
+        params={"seed": 3, "mode": "deliberate"},
+        headers={"content-type": "application/octet-stream"},
+    )
+    assert p_bin.status_code == 200, p_bin.text
+    assert p_bin.json()["actions"] == p_js.json()["actions"]
+    # malformed binary bodies are 422 with a reason, other content types 415
+    r = http.post(
+        "/v1/score", content=b"\0" * 100, headers={"content-type": "application/octet-stream"}
+    )
+    assert r.status_code == 422 and "240 bytes" in r.json()["detail"][0]["msg"]
+    two = obs[:2].astype("<f4").tobytes()
+    r = http.post("/v1/plan", content=two, headers={"content-type": "application/octet-stream"})
+    assert r.status_code == 422 and "exceed the limit of 1" in r.json()["detail"][0]["msg"]
+    bad_npy = io.BytesIO()
+    np.save(bad_npy, np.full((1, 60), np.inf, np.float32))
+    r = http.post(
+        "/v1/score", content=bad_npy.getvalue(), headers={"content-type": "application/x-npy"}
+    )
+    assert r.status_code == 422 and "non-finite" in r.json()["detail"][0]["msg"]
+    r = http.post("/v1/score", content=b"x", headers={"content-type": "text/plain"})
+    assert r.status_code == 415
+
+
+def test_405_lists_every_documented_method(http):
+    for path, allow in (
+        ("/v1/values", {"GET", "HEAD", "POST"}),
+        ("/v1/values/x", {"GET", "HEAD", "DELETE"}),
+        ("/v1/sessions/x", {"GET", "HEAD", "DELETE"}),
+        ("/v1/plan", {"POST"}),
+    ):
+        for method in ("PUT", "PATCH", "OPTIONS"):
+            r = http.request(method, path)
+            assert r.status_code == 405, (method, path)
+            assert set(r.headers["allow"].split(", ")) == allow, (method, path)
+
+
+def test_metrics_scraped_and_parsed(http):
+    from prometheus_client.parser import text_string_to_metric_families
+
+    http.post("/v1/plan", json={"observation": obs60(9), "mode": "deliberate", "seed": 0})
+    with http.stream("POST", "/v1/sessions", json={"seed": 2}) as r:
+        sid = json.loads(r.read())["id"]
+    http.post(f"/v1/sessions/{sid}/act", json={"observation": obs60(9)})
+    r = http.get("/metrics")
+    assert r.status_code == 200 and r.headers["content-type"].startswith("text/plain")
+    fams = {f.name: f for f in text_string_to_metric_families(r.text)}
+    lat = [
+        s for s in fams["samil_http_request_duration_seconds"].samples if s.name.endswith("_count")
+    ]
+    routes = {s.labels["route"] for s in lat}
+    assert {"/v1/plan", "/v1/sessions/{session_id}/act"} <= routes
+    dec = fams["samil_decisions"].samples  # counters drop the _total suffix in the family name
+    assert {s.labels["source"] for s in dec if s.value > 0} >= {"plan", "session"}
+    assert all(s.labels["system"] in ("intuitive", "deliberate") for s in dec)
+    assert all(s.labels["sub_policy"] in ("steer", "cem") for s in dec)
+    assert "samil_deferrals" in fams
+    states = {s.labels["state"] for s in fams["samil_jobs"].samples}
+    assert states == {"queued", "running", "succeeded", "failed", "cancelled"}
+    assert "samil_worker_heartbeat_age_seconds" in fams
+    assert fams["samil_model_ready"].samples[0].value == 1.0

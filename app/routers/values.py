@@ -10,7 +10,7 @@ from fastapi import APIRouter, Query, Response, status
 from app import crud, schemas
 from app.convert import value_out, value_set_out
 from app.deps import DbDep, ReadAccess, RuntimeDep, WriteAccess
-from app.errors import Invalid
+from app.errors import Conflict, Invalid
 from app.routers import READ, WRITE, problems
 
 router = APIRouter(prefix="/v1", tags=["values"])
@@ -124,14 +124,19 @@ def calibrate_value_set(
     """Fit eq. 2's ``a`` and ``threshold`` for this value set (and the loaded model) by logistic
     regression on labelled observations; later scores use them until the values change."""
     crud.get_value_set(db, name)
+    # well-formed requests that cannot be calibrated are 409, not 422: no JSON schema can say
+    # "as many labels as observations", "both classes" or "scores stay finite"
     if len(body.aligned) != len(body.observations):
-        raise Invalid(f"{len(body.observations)} observations but {len(body.aligned)} labels")
+        raise Conflict(f"{len(body.observations)} observations but {len(body.aligned)} labels")
     if len(body.observations) > rt.settings.max_batch:
         raise Invalid(
             f"{len(body.observations)} examples exceed the limit of {rt.settings.max_batch}"
             " (SAMIL_MAX_BATCH)"
         )
-    info = rt.calibrate(
-        np.asarray(body.observations, np.float32), np.asarray(body.aligned, bool), name
-    )
+    try:
+        info = rt.calibrate(
+            np.asarray(body.observations, np.float32), np.asarray(body.aligned, bool), name
+        )
+    except Invalid as e:
+        raise Conflict(f"cannot calibrate on these examples: {e.detail}") from e
     return schemas.Calibration(**info)
