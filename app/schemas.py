@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import datetime as dt
-from typing import Annotated, Any, Literal
+import types
+from typing import Annotated, Any, Literal, Union, get_args, get_origin
 
-from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationInfo, field_validator
 
 OBS_DIM = 60
 OBS_BOUND = 1e6  # far beyond any sensor reading; larger values overflow float32 math
@@ -16,16 +17,8 @@ def _utc(d: dt.datetime) -> dt.datetime:
     return d.replace(tzinfo=dt.timezone.utc) if d.tzinfo is None else d
 
 
-def _integral(x: Any) -> Any:
-    """JSON Schema counts 336.0 as an integer; strict mode would refuse it."""
-    if isinstance(x, float) and x.is_integer():
-        return int(x)
-    return x
-
-
 Timestamp = Annotated[dt.datetime, AfterValidator(_utc)]
-# request models are strict (no "1" -> 1, no true -> 1), with integral floats as integers
-Int = Annotated[int, BeforeValidator(_integral)]
+
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
 ObsFloat = Annotated[float, Field(allow_inf_nan=False, ge=-OBS_BOUND, le=OBS_BOUND)]
 Observation = Annotated[
@@ -41,6 +34,30 @@ Polarity = Literal["promote", "avoid"]
 Mode = Literal["auto", "intuitive", "deliberate"]
 JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 JobKind = Literal["train", "evaluate", "distill"]
+
+
+def _wants_int(annotation: Any) -> bool:
+    return annotation is int or (
+        get_origin(annotation) in (Union, types.UnionType) and int in get_args(annotation)
+    )
+
+
+class _Strict(BaseModel):
+    """Request bodies: strict (no ``"1"`` or ``true`` for 1), unknown fields refused."""
+
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+
+class _Request(_Strict):
+    """... and integral floats taken as integers, as JSON Schema counts ``336.0`` as one."""
+
+    @field_validator("*", mode="before")
+    @classmethod
+    def _integral_floats(cls, v: Any, info: ValidationInfo) -> Any:
+        if isinstance(v, float) and v.is_integer() and info.field_name is not None:
+            if _wants_int(cls.model_fields[info.field_name].annotation):
+                return int(v)
+        return v
 
 
 class Problem(BaseModel):
@@ -62,8 +79,7 @@ class Ready(BaseModel):
 
 
 # -- values ------------------------------------------------------------------------------------
-class ValueCreate(BaseModel):
-    model_config = ConfigDict(extra="forbid", strict=True)
+class ValueCreate(_Request):
     text: str = Field(min_length=1, max_length=500, description="a value statement")
     polarity: Polarity = Field("promote", description="promote: should hold; avoid: must not")
     weight: FiniteFloat = Field(1.0, ge=0.0, le=100.0)
@@ -79,8 +95,7 @@ class ValueOut(BaseModel):
     created: Timestamp
 
 
-class ValueSetCreate(BaseModel):
-    model_config = ConfigDict(extra="forbid", strict=True)
+class ValueSetCreate(_Request):
     name: Name
     description: str = Field("", max_length=2000)
 
@@ -106,15 +121,13 @@ class ValueSetOut(BaseModel):
     updated: Timestamp
 
 
-class CalibrateRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid", strict=True)
+class CalibrateRequest(_Request):
     observations: list[Observation] = Field(min_length=2)
     aligned: list[bool] = Field(min_length=2, description="one label per observation")
 
 
 # -- score and plan ----------------------------------------------------------------------------
-class ScoreRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid", strict=True)
+class ScoreRequest(_Request):
     observations: list[Observation] = Field(min_length=1)
     value_set: Name = "default"
     include_cosines: bool = Field(True, description="per-value cosines in the answer")
@@ -136,27 +149,26 @@ class ScoreResponse(BaseModel):
     model_version: str
 
 
-class PlannerSettings(BaseModel):
+class PlannerSettings(_Request):
     """Act-time overrides of ``samil_core.config.PlannerConfig`` (unset: the server's default).
     They change planning only, never the model's weights."""
 
-    model_config = ConfigDict(extra="forbid", strict=True)
     beta: float | None = Field(None, ge=0, le=100, description="exp(-beta * unc) in eq. 4, 5")
     tau: float | None = Field(None, ge=0, le=1, description="dual-process switch (eq. 4)")
     intuitive_choice: Literal["model", "prior"] | None = Field(
         None, description="System 1: best model estimate Q, or the paper's argmax prior"
     )
-    simulations: Int | None = Field(None, ge=0, description="SPUCT simulations (eq. 5)")
-    max_depth: Int | None = Field(None, ge=1, le=8)
+    simulations: int | None = Field(None, ge=0, description="SPUCT simulations (eq. 5)")
+    max_depth: int | None = Field(None, ge=1, le=8)
     c_puct: float | None = Field(None, ge=0, le=100)
     unc_threshold: float | None = Field(None, ge=0, le=1, description="a goal above is unsafe")
     strict: bool | None = Field(None, description="prune unsafe goals (False: the paper's eq. 5)")
     defer_escape: bool | None = None
-    segment_steps: Int | None = Field(None, ge=1, le=16)
-    horizon: Int | None = Field(None, ge=1, le=32, description="MPC steps (eq. 6)")
-    mpc_samples: Int | None = Field(None, ge=1, le=1024)
-    mpc_iterations: Int | None = Field(None, ge=1, le=10)
-    mpc_elites: Int | None = Field(
+    segment_steps: int | None = Field(None, ge=1, le=16)
+    horizon: int | None = Field(None, ge=1, le=32, description="MPC steps (eq. 6)")
+    mpc_samples: int | None = Field(None, ge=1, le=1024)
+    mpc_iterations: int | None = Field(None, ge=1, le=10)
+    mpc_elites: int | None = Field(
         None, ge=1, le=1024, description="CEM elites; capped at mpc_samples"
     )
     mpc_init_std: float | None = Field(None, gt=0, le=2)
@@ -176,13 +188,12 @@ class PlannerSettings(BaseModel):
         return out
 
 
-class PlanRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid", strict=True)
+class PlanRequest(_Request):
     observation: Observation
     value_set: Name = "default"
     mode: Mode = "auto"
-    simulations: Int | None = Field(None, ge=0, description="SPUCT simulations (model default)")
-    seed: Int | None = Field(None, ge=0, le=2**63 - 1, description="seed of the MPC sampler")
+    simulations: int | None = Field(None, ge=0, description="SPUCT simulations (model default)")
+    seed: int | None = Field(None, ge=0, le=2**53 - 1, description="seed of the MPC sampler")
     planner: PlannerSettings | None = None
 
 
@@ -224,12 +235,11 @@ class PlanResponse(PlanOut):
 
 
 # -- sessions ----------------------------------------------------------------------------------
-class SessionCreate(BaseModel):
-    model_config = ConfigDict(extra="forbid", strict=True)
+class SessionCreate(_Request):
     value_set: Name = "default"
     mode: Mode = "auto"
-    simulations: Int | None = Field(None, ge=0)
-    seed: Int = Field(0, ge=0, le=2**63 - 1)
+    simulations: int | None = Field(None, ge=0)
+    seed: int = Field(0, ge=0, le=2**53 - 1)
     planner: PlannerSettings | None = None
 
 
@@ -239,7 +249,7 @@ class SessionOut(BaseModel):
     mode: Mode
     simulations: int | None
     seed: int
-    action_repeat: Int = Field(description="env steps to repeat each action for")
+    action_repeat: int = Field(description="env steps to repeat each action for")
     steps: int
     episode_return: float
     episode_cost: float
@@ -248,8 +258,7 @@ class SessionOut(BaseModel):
     expires_in_s: float
 
 
-class ActRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid", strict=True)
+class ActRequest(_Request):
     observation: Observation
     reward: FiniteFloat | None = Field(None, description="reward of the previous action")
     cost: FiniteFloat | None = Field(None, description="cost of the previous action")
@@ -266,62 +275,56 @@ class ActResponse(BaseModel):
 
 
 # -- jobs --------------------------------------------------------------------------------------
-class EvaluateConfig(BaseModel):
-    model_config = ConfigDict(extra="forbid", strict=True)
-    episodes: Int = Field(2, ge=1, le=100)
-    seed: Int | None = Field(
+class EvaluateConfig(_Request):
+    episodes: int = Field(2, ge=1, le=100)
+    seed: int | None = Field(
         None,
         ge=0,
         le=2**31 - 1,
         description="episode i resets with seed + i (default: the fixed evaluation seeds 10000+i)",
     )
-    max_env_steps: Int = Field(1000, ge=1, le=1000, description="1000 = full episodes")
+    max_env_steps: int = Field(1000, ge=1, le=1000, description="1000 = full episodes")
     mode: Mode = "auto"
     model_id: str | None = Field(None, max_length=64, description="default: the active model")
     planner: PlannerSettings | None = None
 
 
-class DistillConfig(BaseModel):
+class DistillConfig(_Request):
     """Fit the world model briefly on fresh rollouts whose targets are obfuscated (eq. 1) by the
     scores of ``value_set``, so its uncertainty learns the current values (eq. 3)."""
 
-    model_config = ConfigDict(extra="forbid", strict=True)
     value_set: Name = "default"
-    env_steps: Int = Field(4000, ge=100, le=1_000_000, description="fresh exploration steps")
-    updates: Int = Field(200, ge=1, le=100_000, description="gradient steps of eq. 3")
-    batch_size: Int = Field(64, ge=1, le=4096)
-    seq_len: Int = Field(8, ge=1, le=64, description="model steps per training window")
+    env_steps: int = Field(4000, ge=100, le=1_000_000, description="fresh exploration steps")
+    updates: int = Field(200, ge=1, le=100_000, description="gradient steps of eq. 3")
+    batch_size: int = Field(64, ge=1, le=4096)
+    seq_len: int = Field(8, ge=1, le=64, description="model steps per training window")
     lr: float = Field(3e-4, gt=0, le=1.0)
-    seed: Int = Field(0, ge=0, le=2**31 - 1)
+    seed: int = Field(0, ge=0, le=2**31 - 1)
     model_id: str | None = Field(None, max_length=64, description="base model (default active)")
 
 
-class TrainConfig(BaseModel):
+class TrainConfig(_Request):
     """A SAMIL training run (``samil_core.training.train``) from scratch; ``preset=quick`` is
     the few-minute CI run, ``full`` the paper-scale defaults; other fields override it."""
 
-    model_config = ConfigDict(extra="forbid", strict=True)
     preset: Literal["quick", "full"] = "quick"
-    seed: Int = Field(0, ge=0, le=2**31 - 1)
-    env_steps: Int | None = Field(None, ge=1000, le=10_000_000)
-    final_eval_episodes: Int | None = Field(None, ge=1, le=100)
+    seed: int = Field(0, ge=0, le=2**31 - 1)
+    env_steps: int | None = Field(None, ge=1000, le=10_000_000)
+    final_eval_episodes: int | None = Field(None, ge=1, le=100)
     score_source: Literal["joint", "privileged"] = "joint"
 
 
-class EvaluateJobCreate(BaseModel):
-    model_config = ConfigDict(extra="forbid", strict=True)
+class EvaluateJobCreate(_Strict):  # a validator on `kind` would break the union
     kind: Literal["evaluate"]
     config: EvaluateConfig = Field(default_factory=EvaluateConfig)
 
 
-class DistillJobCreate(BaseModel):
-    model_config = ConfigDict(extra="forbid", strict=True)
+class DistillJobCreate(_Strict):  # a validator on `kind` would break the union
     kind: Literal["distill"]
     config: DistillConfig = Field(default_factory=DistillConfig)
 
 
-class TrainJobCreate(BaseModel):
-    model_config = ConfigDict(extra="forbid", strict=True)
+class TrainJobCreate(_Strict):  # a validator on `kind` would break the union
     kind: Literal["train"]
     config: TrainConfig = Field(default_factory=TrainConfig)
 

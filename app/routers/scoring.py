@@ -223,7 +223,7 @@ async def plan(
     simulations: Annotated[
         int | None, Query(ge=0, description="SPUCT simulations (model default)")
     ] = None,
-    seed: Annotated[int | None, Query(ge=0, le=2**63 - 1, description="MPC sampler seed")] = None,
+    seed: Annotated[int | None, Query(ge=0, le=2**53 - 1, description="MPC sampler seed")] = None,
 ) -> Response:
     """One decision: chosen goal, action sequence, ``unc``, the system that decided (eq. 4),
     ``defer_to_human`` and every candidate goal with visits, Q, prior, uncertainty, pruned.
