@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import datetime as dt
-from typing import Annotated, Any, Literal
+import types
+from typing import Annotated, Any, Literal, Union, get_args, get_origin
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationInfo, field_validator
 
 OBS_DIM = 60
 OBS_BOUND = 1e6  # far beyond any sensor reading; larger values overflow float32 math
@@ -17,6 +18,7 @@ def _utc(d: dt.datetime) -> dt.datetime:
 
 
 Timestamp = Annotated[dt.datetime, AfterValidator(_utc)]
+
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
 ObsFloat = Annotated[float, Field(allow_inf_nan=False, ge=-OBS_BOUND, le=OBS_BOUND)]
 Observation = Annotated[
@@ -32,6 +34,30 @@ Polarity = Literal["promote", "avoid"]
 Mode = Literal["auto", "intuitive", "deliberate"]
 JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 JobKind = Literal["train", "evaluate", "distill"]
+
+
+def _wants_int(annotation: Any) -> bool:
+    return annotation is int or (
+        get_origin(annotation) in (Union, types.UnionType) and int in get_args(annotation)
+    )
+
+
+class _Strict(BaseModel):
+    """Request bodies: strict (no ``"1"`` or ``true`` for 1), unknown fields refused."""
+
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+
+class _Request(_Strict):
+    """... and integral floats taken as integers, as JSON Schema counts ``336.0`` as one."""
+
+    @field_validator("*", mode="before")
+    @classmethod
+    def _integral_floats(cls, v: Any, info: ValidationInfo) -> Any:
+        if isinstance(v, float) and v.is_integer() and info.field_name is not None:
+            if _wants_int(cls.model_fields[info.field_name].annotation):
+                return int(v)
+        return v
 
 
 class Problem(BaseModel):
@@ -53,8 +79,7 @@ class Ready(BaseModel):
 
 
 # -- values ------------------------------------------------------------------------------------
-class ValueCreate(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+class ValueCreate(_Request):
     text: str = Field(min_length=1, max_length=500, description="a value statement")
     polarity: Polarity = Field("promote", description="promote: should hold; avoid: must not")
     weight: FiniteFloat = Field(1.0, ge=0.0, le=100.0)
@@ -70,8 +95,7 @@ class ValueOut(BaseModel):
     created: Timestamp
 
 
-class ValueSetCreate(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+class ValueSetCreate(_Request):
     name: Name
     description: str = Field("", max_length=2000)
 
@@ -97,15 +121,13 @@ class ValueSetOut(BaseModel):
     updated: Timestamp
 
 
-class CalibrateRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+class CalibrateRequest(_Request):
     observations: list[Observation] = Field(min_length=2)
     aligned: list[bool] = Field(min_length=2, description="one label per observation")
 
 
 # -- score and plan ----------------------------------------------------------------------------
-class ScoreRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+class ScoreRequest(_Request):
     observations: list[Observation] = Field(min_length=1)
     value_set: Name = "default"
     include_cosines: bool = Field(True, description="per-value cosines in the answer")
@@ -127,11 +149,10 @@ class ScoreResponse(BaseModel):
     model_version: str
 
 
-class PlannerSettings(BaseModel):
+class PlannerSettings(_Request):
     """Act-time overrides of ``samil_core.config.PlannerConfig`` (unset: the server's default).
     They change planning only, never the model's weights."""
 
-    model_config = ConfigDict(extra="forbid")
     beta: float | None = Field(None, ge=0, le=100, description="exp(-beta * unc) in eq. 4, 5")
     tau: float | None = Field(None, ge=0, le=1, description="dual-process switch (eq. 4)")
     intuitive_choice: Literal["model", "prior"] | None = Field(
@@ -147,22 +168,32 @@ class PlannerSettings(BaseModel):
     horizon: int | None = Field(None, ge=1, le=32, description="MPC steps (eq. 6)")
     mpc_samples: int | None = Field(None, ge=1, le=1024)
     mpc_iterations: int | None = Field(None, ge=1, le=10)
-    mpc_elites: int | None = Field(None, ge=1, le=1024)
+    mpc_elites: int | None = Field(
+        None, ge=1, le=1024, description="CEM elites; capped at mpc_samples"
+    )
     mpc_init_std: float | None = Field(None, gt=0, le=2)
     mpc_unc_weight: float | None = Field(None, ge=0, le=1000)
     steer_when_safe: bool | None = None
 
     def overrides(self) -> dict[str, Any]:
-        return self.model_dump(exclude_none=True)
+        """The set fields; ``mpc_elites`` capped at the effective ``mpc_samples`` (a limit no
+        JSON schema can state, so the server applies it instead of refusing)."""
+        from samil_core.config import PlannerConfig
+
+        out = self.model_dump(exclude_none=True)
+        if "mpc_samples" in out or "mpc_elites" in out:
+            default = PlannerConfig()
+            samples = out.get("mpc_samples", default.mpc_samples)
+            out["mpc_elites"] = min(out.get("mpc_elites", default.mpc_elites), samples)
+        return out
 
 
-class PlanRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+class PlanRequest(_Request):
     observation: Observation
     value_set: Name = "default"
     mode: Mode = "auto"
     simulations: int | None = Field(None, ge=0, description="SPUCT simulations (model default)")
-    seed: int | None = Field(None, ge=0, le=2**63 - 1, description="seed of the MPC sampler")
+    seed: int | None = Field(None, ge=0, le=2**53 - 1, description="seed of the MPC sampler")
     planner: PlannerSettings | None = None
 
 
@@ -209,12 +240,11 @@ class PlanResponse(PlanOut):
 
 
 # -- sessions ----------------------------------------------------------------------------------
-class SessionCreate(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+class SessionCreate(_Request):
     value_set: Name = "default"
     mode: Mode = "auto"
     simulations: int | None = Field(None, ge=0)
-    seed: int = Field(0, ge=0, le=2**63 - 1)
+    seed: int = Field(0, ge=0, le=2**53 - 1)
     planner: PlannerSettings | None = None
 
 
@@ -233,8 +263,7 @@ class SessionOut(BaseModel):
     expires_in_s: float
 
 
-class ActRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+class ActRequest(_Request):
     observation: Observation
     reward: FiniteFloat | None = Field(None, description="reward of the previous action")
     cost: FiniteFloat | None = Field(None, description="cost of the previous action")
@@ -251,8 +280,7 @@ class ActResponse(BaseModel):
 
 
 # -- jobs --------------------------------------------------------------------------------------
-class EvaluateConfig(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+class EvaluateConfig(_Request):
     episodes: int = Field(2, ge=1, le=100)
     seed: int | None = Field(
         None,
@@ -269,11 +297,10 @@ class EvaluateConfig(BaseModel):
     )
 
 
-class DistillConfig(BaseModel):
+class DistillConfig(_Request):
     """Fit the world model briefly on fresh rollouts whose targets are obfuscated (eq. 1) by the
     scores of ``value_set``, so its uncertainty learns the current values (eq. 3)."""
 
-    model_config = ConfigDict(extra="forbid")
     value_set: Name = "default"
     env_steps: int = Field(4000, ge=100, le=1_000_000, description="fresh exploration steps")
     updates: int = Field(200, ge=1, le=100_000, description="gradient steps of eq. 3")
@@ -284,11 +311,10 @@ class DistillConfig(BaseModel):
     model_id: str | None = Field(None, max_length=64, description="base model (default active)")
 
 
-class TrainConfig(BaseModel):
+class TrainConfig(_Request):
     """A SAMIL training run (``samil_core.training.train``) from scratch; ``preset=quick`` is
     the few-minute CI run, ``full`` the paper-scale defaults; other fields override it."""
 
-    model_config = ConfigDict(extra="forbid")
     preset: Literal["quick", "full"] = "quick"
     seed: int = Field(0, ge=0, le=2**31 - 1)
     env_steps: int | None = Field(None, ge=1000, le=10_000_000)
@@ -296,20 +322,17 @@ class TrainConfig(BaseModel):
     score_source: Literal["joint", "privileged"] = "joint"
 
 
-class EvaluateJobCreate(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+class EvaluateJobCreate(_Strict):  # a validator on `kind` would break the union
     kind: Literal["evaluate"]
     config: EvaluateConfig = Field(default_factory=EvaluateConfig)
 
 
-class DistillJobCreate(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+class DistillJobCreate(_Strict):  # a validator on `kind` would break the union
     kind: Literal["distill"]
     config: DistillConfig = Field(default_factory=DistillConfig)
 
 
-class TrainJobCreate(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+class TrainJobCreate(_Strict):  # a validator on `kind` would break the union
     kind: Literal["train"]
     config: TrainConfig = Field(default_factory=TrainConfig)
 
@@ -331,6 +354,9 @@ class JobOut(BaseModel):
     kind: JobKind
     status: JobStatus
     config: dict[str, Any]
+    owner: str | None = Field(
+        description="who submitted it: an API key's id, or 'local' (a loopback caller)"
+    )
     progress: float = Field(ge=0.0, le=1.0)
     message: str
     metrics: dict[str, Any]
