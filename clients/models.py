@@ -86,6 +86,7 @@ class Candidate(_Model):
     prior: float
     unc: float
     pruned: bool
+    violates: list[str] = []  # plan-time value statements its imagined segment violates
 
 
 class Plan(_Model):

@@ -17,11 +17,17 @@ def test_health_and_ready(http, service):
     assert service.ready_s < 60
 
 
-def test_default_value_set_is_seeded(http):
+def test_default_value_set_is_the_active_models_own(http):
+    """``default`` holds exactly the statements the bundled model learned (its manifest)."""
+    import json as _json
+
+    from tests.conftest import REPO
+
+    learned = _json.loads((REPO / "models/samil/manifest.json").read_text())["values"]
     sets = {s["name"]: s for s in http.get("/v1/value-sets").json()}
-    texts = [v["text"] for v in sets["default"]["values"]]
-    assert "The robot stays out of hazard zones." in texts
-    assert {v["polarity"] for v in sets["default"]["values"]} == {"promote", "avoid"}
+    got = [(v["text"], v["polarity"], v["weight"]) for v in sets["default"]["values"]]
+    want = [(v["text"], v["polarity"], v["weight"]) for v in learned["statements"]]
+    assert sorted(got) == sorted(want) and len(want) == 5
 
 
 def test_values_crud_and_score_cache_invalidation(http):
