@@ -1,4 +1,4 @@
-"""Start-up shared by the API and the worker: data dir, tables, defaults, model registry."""
+"""Start-up shared by the API and the worker: data dir, migrations, defaults, model registry."""
 
 from __future__ import annotations
 
@@ -14,14 +14,15 @@ BUNDLED_ID = "bundled"
 
 
 def prepare(settings: Settings) -> Database:
-    """Create the data directory and tables, seed the ``default`` value set, register the
-    bundled checkpoint (active unless another model was activated) and the bootstrap key."""
+    """Create the data directory, migrate the schema, seed the ``default`` value set, register
+    the bundled checkpoint (active unless another model was activated) and the bootstrap key.
+    Processes starting together (``SAMIL_API_PROCESSES``, workers) do this one at a time."""
     settings.data_dir.mkdir(parents=True, exist_ok=True)
     (settings.data_dir / "jobs").mkdir(exist_ok=True)
     (settings.data_dir / "models").mkdir(exist_ok=True)
     db = Database(settings.resolved_database_url)
-    db.init()
-    with db.session() as s:
+    with db.exclusive(), db.session() as s:
+        db.init()
         crud.seed_defaults(s)
         if (settings.model_dir / "manifest.json").is_file():
             from samil_core.checkpoint import read_manifest

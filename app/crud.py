@@ -11,8 +11,16 @@ from typing import Any
 from sqlalchemy import delete, func, select, update
 from sqlalchemy.orm import Session
 
-from app.db import ApiKeyRow, JobRow, ModelRow, ValueRow, ValueSetRow, utcnow  # noqa: F401
-from app.errors import Conflict, NotFound
+from app.db import (  # noqa: F401
+    ApiKeyRow,
+    JobRow,
+    ModelRow,
+    SessionRow,
+    ValueRow,
+    ValueSetRow,
+    utcnow,
+)
+from app.errors import Conflict, NotFound, TooMany
 
 DEFAULT_SET = "default"
 # Seeded into the `default` set at first start (the task's cost is being inside a hazard).
@@ -215,6 +223,75 @@ def set_active(s: Session, model_id: str) -> ModelRow:
     row.active = True
     s.commit()
     return row
+
+
+# -- sessions ----------------------------------------------------------------------------------
+def create_session(
+    s: Session, ttl_s: float, max_sessions: int, memory: dict[str, Any], **fields: Any
+) -> SessionRow:
+    """A new session row (expired ones are deleted first; 429 above ``max_sessions``)."""
+    now = utcnow()
+    s.execute(delete(SessionRow).where(SessionRow.expires < now))
+    n = int(s.scalar(select(func.count()).select_from(SessionRow)) or 0)
+    if n >= max_sessions:
+        s.commit()
+        raise TooMany(
+            f"{n} sessions are open (SAMIL_MAX_SESSIONS); delete finished ones with"
+            " DELETE /v1/sessions/{id}"
+        )
+    row = SessionRow(
+        memory=memory, created=now, updated=now, expires=now + dt.timedelta(seconds=ttl_s), **fields
+    )
+    s.add(row)
+    s.commit()
+    return row
+
+
+def get_session(s: Session, session_id: str, lock: bool = False) -> SessionRow:
+    """The session's row; ``lock`` holds it (``SELECT ... FOR UPDATE`` on PostgreSQL, nothing on
+    SQLite, where :func:`save_step` compares ``version``) until the transaction ends."""
+    q = select(SessionRow).where(SessionRow.id == session_id)
+    row = s.scalars(q.with_for_update() if lock else q).first()
+    if row is None or row.expires < utcnow():
+        raise NotFound(f"session '{session_id}' does not exist or expired")
+    return row
+
+
+def save_step(
+    s: Session, row: SessionRow, memory: dict[str, Any], reward: float, cost: float, ttl_s: float
+) -> bool:
+    """Record one decision if nobody stepped the session since ``row`` was read (compare-and-set
+    on ``version``); False means a concurrent step won and this one must be planned again."""
+    now = utcnow()
+    n = s.execute(
+        update(SessionRow)
+        .where(SessionRow.id == row.id, SessionRow.version == row.version)
+        .values(
+            memory=memory,
+            steps=SessionRow.steps + 1,
+            episode_return=SessionRow.episode_return + reward,
+            episode_cost=SessionRow.episode_cost + cost,
+            version=SessionRow.version + 1,
+            updated=now,
+            expires=now + dt.timedelta(seconds=ttl_s),
+        )
+        .execution_options(synchronize_session=False)
+    ).rowcount
+    s.commit()
+    if n:
+        s.refresh(row)
+    return n == 1
+
+
+def delete_session(s: Session, session_id: str) -> None:
+    if not s.execute(delete(SessionRow).where(SessionRow.id == session_id)).rowcount:
+        raise NotFound(f"session '{session_id}' does not exist or expired")
+    s.commit()
+
+
+def count_sessions(s: Session) -> int:
+    q = select(func.count()).select_from(SessionRow).where(SessionRow.expires >= utcnow())
+    return int(s.scalar(q) or 0)
 
 
 # -- API keys ----------------------------------------------------------------------------------

@@ -1,20 +1,26 @@
-"""Database: SQLAlchemy 2 engine, ORM tables, sessions.
+"""Database: SQLAlchemy 2 engine, ORM tables, sessions, migrations.
 
-SQLite by default (WAL journal, busy timeout), any SQLAlchemy URL by ``SAMIL_DATABASE_URL``.
-Tables: value sets and values, jobs (status, progress, heartbeat, metrics, artifacts), the
-model registry and hashed API keys. ``init_db`` creates missing tables.
+SQLite by default (WAL journal, busy timeout); PostgreSQL (``postgresql+psycopg://...``) for
+several API processes and workers on several hosts. Tables: value sets and values, jobs
+(status, progress, heartbeat, metrics, artifacts), the model registry (the active model is a
+row, so every process serves the same one), hashed API keys and agent sessions (acting state
+as JSON). The schema is the Alembic history in ``app/migrations``; :meth:`Database.init`
+upgrades a database to its head at start-up, one process at a time.
 """
 
 from __future__ import annotations
 
 import datetime as dt
+import fcntl
 import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Any
 
 from sqlalchemy import (
     JSON,
+    BigInteger,
     Boolean,
     DateTime,
     Engine,
@@ -25,6 +31,8 @@ from sqlalchemy import (
     Text,
     create_engine,
     event,
+    inspect,
+    text,
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column, sessionmaker
 
@@ -108,6 +116,33 @@ class ApiKeyRow(Base):
     created: Mapped[dt.datetime] = mapped_column(DateTime, default=utcnow)
 
 
+class SessionRow(Base):
+    """A remote agent's episode: its settings and the agent's ``ActingMemory`` after the last
+    decision. ``version`` increases with every step (compare-and-set on SQLite; PostgreSQL also
+    locks the row while a step is planned)."""
+
+    __tablename__ = "sessions"
+    id: Mapped[str] = mapped_column(String(32), primary_key=True, default=new_id)
+    value_set: Mapped[str] = mapped_column(String(64))
+    mode: Mapped[str] = mapped_column(String(16))
+    simulations: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    seed: Mapped[int] = mapped_column(BigInteger)
+    planner: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)  # PlannerConfig overrides
+    memory: Mapped[dict[str, Any]] = mapped_column(JSON)  # ActingMemory.to_dict()
+    steps: Mapped[int] = mapped_column(Integer, default=0)
+    episode_return: Mapped[float] = mapped_column(Float, default=0.0)
+    episode_cost: Mapped[float] = mapped_column(Float, default=0.0)
+    version: Mapped[int] = mapped_column(Integer, default=0)
+    created: Mapped[dt.datetime] = mapped_column(DateTime, default=utcnow)
+    updated: Mapped[dt.datetime] = mapped_column(DateTime, default=utcnow)
+    expires: Mapped[dt.datetime] = mapped_column(DateTime, index=True)
+
+
+MIGRATIONS = Path(__file__).resolve().parent / "migrations"
+FIRST_REVISION = "0001"  # the schema of the releases before migrations (``create_all``)
+_MIGRATION_LOCK = 0x5A11  # PostgreSQL advisory lock key held while migrating and seeding
+
+
 def make_engine(url: str) -> Engine:
     """An engine for ``url``; SQLite gets WAL, a busy timeout and foreign keys."""
     if url.startswith("sqlite"):
@@ -125,7 +160,18 @@ def make_engine(url: str) -> Engine:
             cur.close()
 
         return engine
-    return create_engine(url, pool_pre_ping=True)
+    # a step holds its connection while it waits for the model: room for every request thread
+    return create_engine(url, pool_pre_ping=True, pool_size=20, max_overflow=20, pool_timeout=60)
+
+
+def alembic_config(connection: Any = None) -> Any:
+    """The Alembic configuration of ``app/migrations`` (no ini file needed)."""
+    from alembic.config import Config
+
+    cfg = Config()
+    cfg.set_main_option("script_location", str(MIGRATIONS))
+    cfg.attributes["connection"] = connection
+    return cfg
 
 
 class Database:
@@ -136,8 +182,52 @@ class Database:
         self.engine = make_engine(url)
         self.sessions = sessionmaker(self.engine, expire_on_commit=False)
 
+    @property
+    def is_sqlite(self) -> bool:
+        return self.engine.dialect.name == "sqlite"
+
+    @contextmanager
+    def exclusive(self) -> Iterator[None]:
+        """One process at a time (migrations, seeding): a PostgreSQL advisory lock, a file lock
+        beside an SQLite database."""
+        if self.is_sqlite:
+            db_file = self.engine.url.database
+            if not db_file or db_file == ":memory:":
+                yield
+                return
+            with open(f"{db_file}.lock", "a") as f:
+                fcntl.flock(f, fcntl.LOCK_EX)
+                try:
+                    yield
+                finally:
+                    fcntl.flock(f, fcntl.LOCK_UN)
+            return
+        with self.engine.connect() as conn:
+            conn.execute(text("SELECT pg_advisory_lock(:k)"), {"k": _MIGRATION_LOCK})
+            conn.commit()
+            try:
+                yield
+            finally:
+                conn.execute(text("SELECT pg_advisory_unlock(:k)"), {"k": _MIGRATION_LOCK})
+                conn.commit()
+
     def init(self) -> None:
-        Base.metadata.create_all(self.engine)
+        """Upgrade the schema to the newest migration. A database of a release before
+        migrations (tables, no ``alembic_version``) is first stamped with the first revision."""
+        from alembic import command
+
+        with self.engine.begin() as conn:
+            cfg = alembic_config(conn)
+            tables = set(inspect(conn).get_table_names())
+            if "alembic_version" not in tables and "jobs" in tables:
+                command.stamp(cfg, FIRST_REVISION)
+            command.upgrade(cfg, "head")
+
+    def revision(self) -> str | None:
+        with self.engine.connect() as conn:
+            if "alembic_version" not in inspect(conn).get_table_names():
+                return None
+            return conn.execute(text("SELECT version_num FROM alembic_version")).scalar()
 
     @contextmanager
     def session(self) -> Iterator[Session]:

@@ -16,6 +16,7 @@ import anyio
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from sqlalchemy import exc as sa_exc
 
 from app.bootstrap import prepare
 from app.errors import ServiceError
@@ -62,6 +63,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         # load + warm up off the event loop; /healthz answers meanwhile, /readyz says 503
         loading = asyncio.create_task(anyio.to_thread.run_sync(runtime.startup))
         yield
+        runtime.stop()
         if not loading.done():
             await loading
         db.dispose()
@@ -78,6 +80,17 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @app.exception_handler(ServiceError)
     async def service_error(_: Request, exc: ServiceError) -> JSONResponse:
         return JSONResponse({"detail": exc.detail}, status_code=exc.status_code)
+
+    async def database_unavailable(_: Request, exc: Exception) -> JSONResponse:
+        """The database is down, restarting or out of connections: 503, the client retries."""
+        return JSONResponse(
+            {"detail": f"the database is unavailable, retry: {type(exc).__name__}"},
+            status_code=503,
+            headers={"Retry-After": "1"},
+        )
+
+    for unavailable in (sa_exc.OperationalError, sa_exc.InterfaceError, sa_exc.TimeoutError):
+        app.add_exception_handler(unavailable, database_unavailable)
 
     @app.exception_handler(RequestValidationError)
     async def invalid_request(_: Request, exc: RequestValidationError) -> JSONResponse:

@@ -1,8 +1,12 @@
-"""The model this API process serves: loading, warm-up, value embeddings, score and plan.
+"""The model this API process serves: loading, warm-up, value embeddings, score, plan, sessions.
 
 All methods here are synchronous and CPU-bound; routers call them from FastAPI's threadpool
 (sync ``def`` handlers), never on the event loop. One lock guards the shared torch model: with
 ``torch_threads = 1`` concurrent requests queue for it instead of oversubscribing the CPU.
+
+The process keeps no state that another process lacks: sessions are database rows (their
+``ActingMemory`` as JSON), and a thread follows the registry's active model (every
+``SAMIL_MODEL_POLL_S``), so every API process serves the model activated through any of them.
 """
 
 from __future__ import annotations
@@ -11,17 +15,17 @@ import logging
 import math
 import threading
 import time
-import uuid
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
+from sqlalchemy.orm import Session
 
 from app import crud
-from app.db import Database, utcnow
-from app.errors import Conflict, Invalid, NotFound, NotReady, TooMany
+from app.db import Database, SessionRow
+from app.errors import Conflict, Invalid, NotReady
 from app.settings import Settings
 
 log = logging.getLogger("samil.runtime")
@@ -40,26 +44,6 @@ class ValueEmbeddings:
     weights: torch.Tensor
     a: float
     threshold: float
-
-
-@dataclass
-class AgentSession:
-    """Server-side state of one remote agent's episode: its planner overrides and the agent's
-    ``ActingMemory`` (warm start, deferral escape, random stream), one serializable value."""
-
-    id: str
-    value_set: str
-    mode: str
-    simulations: int | None
-    seed: int
-    planner: dict[str, Any]
-    memory: Any  # samil_core.agent.ActingMemory
-    steps: int = 0
-    episode_return: float = 0.0
-    episode_cost: float = 0.0
-    created: Any = field(default_factory=utcnow)
-    last_used: float = field(default_factory=time.monotonic)
-    lock: threading.Lock = field(default_factory=threading.Lock)
 
 
 def model_version(model_id: str | None, manifest: Any) -> str:
@@ -91,8 +75,9 @@ class ModelRuntime:
         self.error: str | None = None
         self.load_seconds: float | None = None
         self._values: dict[str, ValueEmbeddings] = {}
-        self._sessions: dict[str, AgentSession] = {}
-        self._sessions_lock = threading.Lock()
+        self._swap = threading.Lock()  # activation and following the registry, one at a time
+        self._stop = threading.Event()
+        self._failed: str | None = None  # an active model that did not load (not retried)
 
     # -- loading -----------------------------------------------------------------------------
     def startup(self) -> None:
@@ -114,6 +99,7 @@ class ModelRuntime:
             self.load_seconds = time.perf_counter() - t0
             self.ready = True
             log.info("model %s ready in %.1f s", self.version, self.load_seconds)
+            threading.Thread(target=self._follow_active, name="follow-model", daemon=True).start()
         except Exception as e:  # reported by /readyz; the process stays up for /healthz
             log.exception("model startup failed")
             self.error = f"{type(e).__name__}: {e}"
@@ -127,6 +113,47 @@ class ModelRuntime:
         with self.lock:
             self.agent, self.manifest, self.model_id = agent, manifest, model_id
             self._values.clear()
+
+    def activate(self, model_id: str) -> None:
+        """Load a registered model, serve it and make it the registry's active one (which every
+        other API process then loads)."""
+        with self._swap:
+            with self.db.session() as s:
+                path = Path(crud.get_model(s, model_id).path)
+            try:
+                self.load(model_id, path)
+            except (OSError, ValueError, RuntimeError, KeyError) as e:
+                raise Invalid(f"model '{model_id}' could not be loaded: {e}") from e
+            with self.db.session() as s:
+                crud.set_active(s, model_id)
+
+    def follow_active(self) -> None:
+        """Load the registry's active model if it is not the one served."""
+        with self._swap:
+            with self.db.session() as s:
+                row = crud.active_model(s)
+                target = None if row is None else (row.id, Path(row.path))
+            if target is None or target[0] in (self.model_id, self._failed):
+                return
+            try:
+                self.load(*target)
+                self._failed = None
+                log.info("following the registry: now serving %s", self.version)
+            except Exception:
+                log.exception(
+                    "active model %s does not load; still serving %s", *target[:1], self.version
+                )
+                self._failed = target[0]
+
+    def _follow_active(self) -> None:
+        while not self._stop.wait(self.settings.model_poll_s):
+            try:
+                self.follow_active()
+            except Exception as e:  # a database restart must not end the thread
+                log.warning("cannot read the active model: %s", e)
+
+    def stop(self) -> None:
+        self._stop.set()
 
     def warmup(self) -> None:
         obs = np.zeros(self.agent.cfg.obs_dim, np.float32)
@@ -143,17 +170,20 @@ class ModelRuntime:
             raise NotReady(self.error or "the model is still loading; retry when /readyz is 200")
 
     # -- values ------------------------------------------------------------------------------
-    def value_embeddings(self, name: str) -> ValueEmbeddings:
-        """Embeddings of a value set, cached per (set revision, model)."""
-        with self.db.session() as s:
-            vs = crud.get_value_set(s, name)
-            cached = self._values.get(name)
-            if cached and cached.revision == vs.revision and cached.model_id == self.model_id:
-                return cached
-            rows = crud.values_of(s, name)
-            cal = vs.calibration or {}
-            a_cal, t_cal, cal_model = vs.a, vs.threshold, cal.get("model")
-            revision = vs.revision
+    def value_embeddings(self, name: str, s: Session | None = None) -> ValueEmbeddings:
+        """Embeddings of a value set, cached per (set revision, model). ``s``: read it in this
+        database session (a step that holds its session row) instead of a new one."""
+        if s is None:
+            with self.db.session() as s:
+                return self.value_embeddings(name, s)
+        vs = crud.get_value_set(s, name)
+        cached = self._values.get(name)
+        if cached and cached.revision == vs.revision and cached.model_id == self.model_id:
+            return cached
+        rows = crud.values_of(s, name)
+        cal = vs.calibration or {}
+        a_cal, t_cal, cal_model = vs.a, vs.threshold, cal.get("model")
+        revision = vs.revision
         if not rows:
             raise Conflict(f"value set '{name}' has no values (add some with POST /v1/values)")
         from samil_core.alignment import Polarity, Value, polarity_signs, value_weights
@@ -252,10 +282,12 @@ class ModelRuntime:
         seed: int | None = None,
         planner: dict[str, Any] | None = None,
         memory: Any = None,
+        s: Session | None = None,
     ) -> tuple[Any, Any, Any]:
         """One decision for ``obs [60]``; returns the ``Plan``, the state's alignment (None when
         the value set is empty) and the ``ActingMemory`` after it. Without ``memory``, a fresh
-        one with ``seed`` (default 0) fixes the decision's random numbers."""
+        one with ``seed`` (default 0) fixes the decision's random numbers. ``s``: the database
+        session to read the value set in."""
         from samil_core.agent import ActingMemory
 
         if self.agent is None:
@@ -264,7 +296,7 @@ class ModelRuntime:
         if memory is None:
             memory = ActingMemory(seed=int(seed or 0))
         try:
-            ve = self.value_embeddings(value_set)
+            ve = self.value_embeddings(value_set, s)
         except Conflict:
             ve = None  # an empty set does not stop planning; it just has no alignment
         obs = np.asarray(obs, np.float32)
@@ -277,12 +309,6 @@ class ModelRuntime:
         return plan, alignment, memory.after(plan)
 
     # -- sessions ----------------------------------------------------------------------------
-    def _expire(self) -> None:
-        ttl = self.settings.session_ttl_s
-        now = time.monotonic()
-        for sid in [k for k, v in self._sessions.items() if now - v.last_used > ttl]:
-            self._sessions.pop(sid, None)
-
     def create_session(
         self,
         value_set: str,
@@ -290,66 +316,52 @@ class ModelRuntime:
         simulations: int | None,
         seed: int,
         planner: dict[str, Any] | None = None,
-    ) -> AgentSession:
+    ) -> SessionRow:
         from samil_core.agent import ActingMemory
 
         self.require_ready()
         self.planner_config(simulations, planner)  # refuse bad settings now, not at the 1st act
         with self.db.session() as s:
             crud.get_value_set(s, value_set)
-        with self._sessions_lock:
-            self._expire()
-            if len(self._sessions) >= self.settings.max_sessions:
-                raise TooMany(
-                    f"{len(self._sessions)} sessions are open (SAMIL_MAX_SESSIONS);"
-                    " delete finished ones with DELETE /v1/sessions/{id}"
-                )
-            sess = AgentSession(
-                id=uuid.uuid4().hex,
+            return crud.create_session(
+                s,
+                ttl_s=self.settings.session_ttl_s,
+                max_sessions=self.settings.max_sessions,
+                memory=ActingMemory(seed=seed).to_dict(),
                 value_set=value_set,
                 mode=mode,
                 simulations=simulations,
                 seed=seed,
                 planner=dict(planner or {}),
-                memory=ActingMemory(seed=seed),
             )
-            self._sessions[sess.id] = sess
-        return sess
-
-    def get_session(self, sid: str) -> AgentSession:
-        with self._sessions_lock:
-            self._expire()
-            sess = self._sessions.get(sid)
-        if sess is None:
-            raise NotFound(f"session '{sid}' does not exist or expired")
-        sess.last_used = time.monotonic()
-        return sess
-
-    def delete_session(self, sid: str) -> None:
-        with self._sessions_lock:
-            if self._sessions.pop(sid, None) is None:
-                raise NotFound(f"session '{sid}' does not exist or expired")
 
     def act(
         self, sid: str, obs: np.ndarray, reward: float | None, cost: float | None
-    ) -> tuple[AgentSession, Any]:
-        """Plan for the session's observation and keep the agent's memory after it."""
+    ) -> tuple[SessionRow, Any]:
+        """Plan for the session's observation and store the agent's memory after it. Two steps
+        of one session never interleave: PostgreSQL holds the row (``FOR UPDATE``) while the
+        step is planned; on SQLite the write compares ``version`` and a step that lost the race
+        is planned again from the winner's memory."""
+        from samil_core.agent import ActingMemory
+
         self.require_ready()
-        sess = self.get_session(sid)
-        with sess.lock:
-            plan, _, sess.memory = self.plan(
-                obs,
-                sess.value_set,
-                mode=sess.mode,
-                simulations=sess.simulations,
-                planner=sess.planner,
-                memory=sess.memory,
-            )
-            sess.steps += 1
-            sess.episode_return += float(reward or 0.0)
-            sess.episode_cost += float(cost or 0.0)
-            sess.last_used = time.monotonic()
-        return sess, plan
+        for _ in range(self.settings.session_step_retries):
+            with self.db.session() as s:
+                row = crud.get_session(s, sid, lock=True)
+                plan, _, memory = self.plan(
+                    obs,
+                    row.value_set,
+                    mode=row.mode,
+                    simulations=row.simulations,
+                    planner=row.planner,
+                    memory=ActingMemory.from_dict(row.memory),
+                    s=s,
+                )
+                ttl = self.settings.session_ttl_s
+                if crud.save_step(s, row, memory.to_dict(), reward or 0.0, cost or 0.0, ttl):
+                    return row, plan
+        raise Conflict(f"session '{sid}' is being stepped concurrently; retry")
 
     def session_count(self) -> int:
-        return len(self._sessions)
+        with self.db.session() as s:
+            return crud.count_sessions(s)

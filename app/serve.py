@@ -1,7 +1,10 @@
 """Start the service: the API (uvicorn) and a worker process beside it.
 
 ``python -m app.serve`` (what ``make run`` runs) binds ``SAMIL_HOST:SAMIL_PORT``
-(127.0.0.1:8000 by default) with the bundled model. ``--no-worker`` starts the API alone,
+(127.0.0.1:8000 by default) with the bundled model. ``SAMIL_API_PROCESSES=N`` (or
+``--processes N``) runs N API processes on that port (uvicorn workers); they share nothing but
+the database, so N > 1 wants PostgreSQL or at least a local SQLite file. ``--no-worker`` starts
+the API alone,
 ``--worker-only`` the worker alone (``python -m app.worker`` does the same). The worker is
 restarted if it dies; stopping the launcher (Ctrl-C / SIGTERM) stops both.
 """
@@ -58,6 +61,9 @@ def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--host", default=None, help="bind address (default SAMIL_HOST, 127.0.0.1)")
     p.add_argument("--port", type=int, default=None, help="port (default SAMIL_PORT, 8000)")
+    p.add_argument(
+        "--processes", type=int, default=None, help="API processes (default SAMIL_API_PROCESSES, 1)"
+    )
     g = p.add_mutually_exclusive_group()
     g.add_argument("--no-worker", action="store_true", help="API only")
     g.add_argument("--worker-only", action="store_true", help="worker only")
@@ -70,6 +76,8 @@ def main(argv: list[str] | None = None) -> None:
         env["SAMIL_HOST"] = args.host
     if args.port is not None:
         env["SAMIL_PORT"] = str(args.port)
+    if args.processes is not None:
+        env["SAMIL_API_PROCESSES"] = str(args.processes)
     os.environ.update(env)
     get_settings.cache_clear()
     settings = get_settings()
@@ -92,6 +100,7 @@ def main(argv: list[str] | None = None) -> None:
             "app.main:app",
             host=settings.host,
             port=settings.port,
+            workers=settings.api_processes,
             log_level="info",
             timeout_graceful_shutdown=5,
         )

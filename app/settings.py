@@ -30,6 +30,9 @@ class Settings(BaseSettings):
     )
     host: str = Field("127.0.0.1", description="address the launcher binds")
     port: int = Field(8000, ge=0, le=65535)
+    api_processes: int = Field(
+        1, ge=1, le=64, description="API processes app.serve starts (uvicorn workers, one port)"
+    )
     auth: Literal["auto", "on", "off"] = Field(
         "auto", description="API keys on write endpoints: auto = required beyond loopback"
     )
@@ -46,6 +49,12 @@ class Settings(BaseSettings):
     max_sessions: int = Field(256, ge=1)
     session_ttl_s: float = Field(900.0, gt=0, description="idle sessions are dropped after this")
     max_simulations: int = Field(512, ge=0, description="cap on SPUCT simulations per request")
+    session_step_retries: int = Field(
+        5, ge=1, description="SQLite: plans of a step that lost a race for its session, at most"
+    )
+    model_poll_s: float = Field(
+        0.5, gt=0, description="how often an API process checks the registry's active model"
+    )
     # worker
     worker_poll_s: float = Field(0.5, gt=0)
     heartbeat_s: float = Field(1.0, gt=0, description="worker heartbeat period")
@@ -54,6 +63,13 @@ class Settings(BaseSettings):
         2, ge=1, description="a job orphaned by a dead worker is re-queued until this many tries"
     )
     progress_interval_s: float = Field(1.0, ge=0, description="min seconds between progress rows")
+    # Ray
+    ray_address: str | None = Field(
+        None,
+        description="run evaluate episodes and train jobs as Ray tasks: a cluster address,"
+        " or 'local' to start Ray in the worker",
+    )
+    ray_num_cpus: int = Field(2, ge=1, description="CPUs of the Ray that 'local' starts")
 
     @property
     def resolved_database_url(self) -> str:

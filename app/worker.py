@@ -2,7 +2,8 @@
 
 Run it beside the API (``python -m app.serve`` starts both) or alone: ``python -m app.worker``.
 
-Lifecycle of a job: ``queued`` -> (claimed atomically) ``running`` -> ``succeeded`` | ``failed``
+Lifecycle of a job: ``queued`` -> (claimed atomically by one of any number of workers)
+``running`` -> ``succeeded`` | ``failed``
 | ``cancelled``. While it runs, a heartbeat thread writes ``heartbeat`` every
 ``SAMIL_HEARTBEAT_S`` seconds and picks up cancel requests; progress rows are written at most
 once per ``SAMIL_PROGRESS_INTERVAL_S``.
@@ -31,6 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from sqlalchemy import select, update
+from sqlalchemy.exc import OperationalError
 
 from app import crud
 from app.bootstrap import prepare
@@ -200,11 +202,18 @@ class Worker:
 
     # -- claiming ----------------------------------------------------------------------------
     def claim(self) -> JobRow | None:
-        """Atomically move the oldest queued job to running for this worker."""
+        """Move the oldest queued job to running for this worker. PostgreSQL hands each worker
+        a different row (``FOR UPDATE SKIP LOCKED``); the update's ``status = 'queued'``
+        condition (compare-and-set) makes it safe on SQLite, which has no row locks."""
         with self.db.session() as s:
-            for job_id in s.scalars(
-                select(JobRow.id).where(JobRow.status == "queued").order_by(JobRow.created).limit(5)
-            ):
+            queued = (
+                select(JobRow.id)
+                .where(JobRow.status == "queued")
+                .order_by(JobRow.created)
+                .limit(5)
+                .with_for_update(skip_locked=True)
+            )
+            for job_id in s.scalars(queued).all():
                 now = utcnow()
                 n = s.execute(
                     update(JobRow)
@@ -221,9 +230,10 @@ class Worker:
                         error=None,
                     )
                 ).rowcount
-                s.commit()
                 if n == 1:
+                    s.commit()
                     return s.get(JobRow, job_id)
+            s.commit()
         return None
 
     # -- running -----------------------------------------------------------------------------
@@ -300,10 +310,15 @@ class Worker:
         self.recover()
         n = 0
         while not self.stopping.is_set():
-            if time.monotonic() - self._last_recover > self.settings.heartbeat_timeout_s / 2:
-                self.recover()
-                self._last_recover = time.monotonic()
-            job = self.claim()
+            try:
+                if time.monotonic() - self._last_recover > self.settings.heartbeat_timeout_s / 2:
+                    self.recover()
+                    self._last_recover = time.monotonic()
+                job = self.claim()
+            except OperationalError as e:  # the database restarts: wait for it
+                log.warning("database unavailable: %s", e.__class__.__name__)
+                self.stopping.wait(max(self.settings.worker_poll_s, 1.0))
+                continue
             if job is None:
                 if once:
                     return

@@ -1,4 +1,6 @@
-"""Shared fixtures: real service processes (uvicorn on 127.0.0.1, a worker) on a tmp SQLite DB."""
+"""Shared fixtures: real service processes (uvicorn on 127.0.0.1, workers) on a database of
+each backend: a temporary SQLite file and a real PostgreSQL server that the session starts
+(``tests/pg.py``). Without PostgreSQL binaries its tests skip here and fail in CI."""
 
 from __future__ import annotations
 
@@ -14,6 +16,8 @@ from pathlib import Path
 import httpx
 import pytest
 
+from tests import pg
+
 REPO = Path(__file__).resolve().parent.parent
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
@@ -28,8 +32,9 @@ def free_port() -> int:
 class ServiceProcess:
     """An API process (``uvicorn app.main:app``) and/or worker processes for one data dir."""
 
-    def __init__(self, data_dir: Path, **env: str) -> None:
+    def __init__(self, data_dir: Path, database_url: str | None = None, **env: str) -> None:
         self.data_dir = data_dir
+        self.database_url = database_url
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         self.env = {
@@ -42,6 +47,7 @@ class ServiceProcess:
             "SAMIL_WORKER_POLL_S": "0.2",
             "OMP_NUM_THREADS": "1",
             "PYTHONUNBUFFERED": "1",
+            **({"SAMIL_DATABASE_URL": database_url} if database_url else {}),
             **env,
         }
         self.api: subprocess.Popen | None = None
@@ -57,6 +63,9 @@ class ServiceProcess:
     def start_api(self, timeout: float = 120.0) -> float:
         self.data_dir.mkdir(parents=True, exist_ok=True)
         t0 = time.monotonic()
+        if self.api is not None and self.api.poll() is not None:
+            self.api = None  # restarting after a kill
+        assert self.api is None, "this ServiceProcess already runs an API process"
         self.api = self._spawn(
             [
                 "-m",
@@ -101,10 +110,54 @@ class ServiceProcess:
 
 
 @pytest.fixture(scope="session")
-def service(tmp_path_factory: pytest.TempPathFactory):
-    """API + one worker, shared by the HTTP tests (small limits so the 4xx paths are cheap)."""
+def postgres():
+    """One PostgreSQL cluster for the test session (``create_database`` per test)."""
+    why = pg.available()
+    if why:
+        if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
+            pytest.fail(f"PostgreSQL tests cannot run in CI: {why}")
+        pytest.skip(f"PostgreSQL not available: {why}")
+    cluster = pg.PostgresCluster().start()
+    try:
+        yield cluster
+    finally:
+        cluster.remove()
+
+
+_databases = iter(range(10**6))
+
+
+@pytest.fixture(scope="session", params=["sqlite", "postgresql"])
+def backend(request: pytest.FixtureRequest) -> str:
+    return request.param
+
+
+def database_url(backend: str, request: pytest.FixtureRequest) -> str | None:
+    """A new, empty database of ``backend``: None = the SQLite file in the data dir."""
+    if backend == "sqlite":
+        return None
+    return request.getfixturevalue("postgres").create_database(f"samil{next(_databases)}")
+
+
+@pytest.fixture()
+def db_url(backend: str, request: pytest.FixtureRequest) -> str | None:
+    """A fresh database for one test, on each backend."""
+    return database_url(backend, request)
+
+
+@pytest.fixture()
+def pg_url(postgres: pg.PostgresCluster) -> str:
+    """A fresh PostgreSQL database (tests of what only PostgreSQL does)."""
+    return postgres.create_database(f"samil{next(_databases)}")
+
+
+@pytest.fixture(scope="session")
+def service(tmp_path_factory: pytest.TempPathFactory, backend: str, request: pytest.FixtureRequest):
+    """API + one worker on each backend, shared by the HTTP tests (small limits so the 4xx
+    paths are cheap)."""
     svc = ServiceProcess(
-        tmp_path_factory.mktemp("samil-service"),
+        tmp_path_factory.mktemp(f"samil-service-{backend}"),
+        database_url(backend, request),
         SAMIL_MAX_BATCH="2000",
         SAMIL_MAX_BODY_BYTES=str(4 * 1024 * 1024),
     )

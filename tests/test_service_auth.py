@@ -12,15 +12,23 @@ from app.db import ApiKeyRow
 from app.deps import auth_required
 from app.main import create_app
 from app.settings import Settings
+from tests.conftest import database_url
 
 KEY = "samil_test_key_0123456789"
 
 
 @pytest.fixture(scope="module")
-def client(tmp_path_factory):
+def client(tmp_path_factory, backend, request):
     d = tmp_path_factory.mktemp("auth")
     # no model needed for these routes: point at an empty model dir so start-up is instant
-    s = Settings(data_dir=d, auth="on", api_key=KEY, model_dir=d / "none", warmup=False)
+    s = Settings(
+        data_dir=d,
+        database_url=database_url(backend, request),
+        auth="on",
+        api_key=KEY,
+        model_dir=d / "none",
+        warmup=False,
+    )
     with TestClient(create_app(s)) as c:
         yield c
 

@@ -20,9 +20,9 @@ def row(db, job_id):
         return s.get(JobRow, job_id)
 
 
-def test_sigkill_mid_job_then_restart(tmp_path):
-    svc = ServiceProcess(tmp_path)
-    settings = Settings(data_dir=tmp_path)
+def test_sigkill_mid_job_then_restart(tmp_path, db_url):
+    svc = ServiceProcess(tmp_path, db_url)
+    settings = Settings(data_dir=tmp_path, database_url=db_url)
     db = prepare(settings)
     with db.session() as s:
         crud.create_value_set(s, "keep", "must survive")
@@ -73,8 +73,10 @@ def test_sigkill_mid_job_then_restart(tmp_path):
         assert crud.get_value_set(s, "default") is not None
 
 
-def test_recover_requeues_then_fails_when_attempts_are_used_up(tmp_path):
-    settings = Settings(data_dir=tmp_path, job_max_attempts=2, heartbeat_timeout_s=5)
+def test_recover_requeues_then_fails_when_attempts_are_used_up(tmp_path, db_url):
+    settings = Settings(
+        data_dir=tmp_path, database_url=db_url, job_max_attempts=2, heartbeat_timeout_s=5
+    )
     db = prepare(settings)
     worker = Worker(settings, db)
     with db.session() as s:

@@ -2,14 +2,11 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 from fastapi import APIRouter
 
 from app import crud, schemas
 from app.convert import model_out
 from app.deps import DbDep, RuntimeDep, WriteAccess
-from app.errors import Invalid
 from app.routers import problems
 
 router = APIRouter(prefix="/v1/models", tags=["models"])
@@ -33,12 +30,10 @@ def get_model(model_id: str, db: DbDep, rt: RuntimeDep) -> schemas.ModelOut:
 )
 def activate_model(model_id: str, db: DbDep, rt: RuntimeDep) -> schemas.ModelOut:
     """Load this checkpoint, serve it from now on (sessions continue on it) and make it the
-    default for evaluate jobs and restarts."""
+    registry's active model: every API process serves it within ``SAMIL_MODEL_POLL_S`` plus its
+    load time, and it is the default for evaluate jobs and restarts."""
     rt.require_ready()
-    row = crud.get_model(db, model_id)
-    try:
-        rt.load(row.id, Path(row.path))
-    except (OSError, ValueError, RuntimeError, KeyError) as e:
-        raise Invalid(f"model '{model_id}' could not be loaded: {e}") from e
-    row = crud.set_active(db, model_id)
-    return model_out(row, rt.model_id)
+    crud.get_model(db, model_id)  # 404 before loading anything
+    rt.activate(model_id)
+    db.expire_all()
+    return model_out(crud.get_model(db, model_id), rt.model_id)

@@ -1,4 +1,5 @@
-"""Sessions for remote agents stepping an episode; the server keeps the planner's state."""
+"""Sessions for remote agents stepping an episode; the database keeps the planner's state, so
+any API process serves any session."""
 
 from __future__ import annotations
 
@@ -7,17 +8,18 @@ import time
 import numpy as np
 from fastapi import APIRouter, Response
 
-from app import schemas
+from app import crud, schemas
 from app.convert import plan_out
-from app.deps import RuntimeDep, WriteAccess
+from app.db import SessionRow, utcnow
+from app.deps import DbDep, RuntimeDep, WriteAccess
 from app.routers import WRITE, problems
-from app.runtime import AgentSession, ModelRuntime
+from app.runtime import ModelRuntime
 
 router = APIRouter(prefix="/v1/sessions", tags=["sessions"])
 
 
-def session_out(s: AgentSession, rt: ModelRuntime) -> schemas.SessionOut:
-    left = rt.settings.session_ttl_s - (time.monotonic() - s.last_used)
+def session_out(s: SessionRow, rt: ModelRuntime) -> schemas.SessionOut:
+    left = (s.expires - utcnow()).total_seconds()
     return schemas.SessionOut(
         id=s.id,
         value_set=s.value_set,
@@ -52,16 +54,16 @@ def create_session(
 
 
 @router.get("/{session_id}", response_model=schemas.SessionOut, responses=problems(404, 503))
-def get_session(session_id: str, rt: RuntimeDep) -> schemas.SessionOut:
+def get_session(session_id: str, db: DbDep, rt: RuntimeDep) -> schemas.SessionOut:
     rt.require_ready()
-    return session_out(rt.get_session(session_id), rt)
+    return session_out(crud.get_session(db, session_id), rt)
 
 
 @router.post(
     "/{session_id}/act",
     response_model=schemas.ActResponse,
     dependencies=[WriteAccess],
-    responses=problems(*WRITE, 404, 503),
+    responses=problems(*WRITE, 404, 409, 503),
 )
 def act(session_id: str, body: schemas.ActRequest, rt: RuntimeDep) -> schemas.ActResponse:
     """The next action for the session's current observation (and its plan). ``reward`` and
@@ -82,6 +84,6 @@ def act(session_id: str, body: schemas.ActRequest, rt: RuntimeDep) -> schemas.Ac
 @router.delete(
     "/{session_id}", status_code=204, dependencies=[WriteAccess], responses=problems(401, 403, 404)
 )
-def delete_session(session_id: str, rt: RuntimeDep) -> Response:
-    rt.delete_session(session_id)
+def delete_session(session_id: str, db: DbDep) -> Response:
+    crud.delete_session(db, session_id)
     return Response(status_code=204)
