@@ -121,6 +121,18 @@ def summarize(records: Sequence[EpisodeRecord], ua_source: str = "n/a") -> dict[
     }
 
 
+def merge_evaluations(parts: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """One ``evaluate`` result from the results of several calls on disjoint seeds (e.g. one
+    episode per Ray task): ``summarize`` over their episode records in the order given, so the
+    numbers equal one call over all the seeds (every episode starts from its own seed)."""
+    records = [EpisodeRecord(**r) for p in parts for r in p["per_episode"]]
+    out = summarize(records, parts[0]["ua_source"])
+    for key in ("planner", "mode"):
+        if key in parts[0]:
+            out[key] = parts[0][key]
+    return out
+
+
 # --------------------------------------------------------------------------------------------
 # Uncertainty avoidance: from a plan's candidates, or a SAMIL world model as judge
 # --------------------------------------------------------------------------------------------

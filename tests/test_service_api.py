@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 
+import httpx
 import pytest
 
 from tests.conftest import obs60
@@ -126,6 +127,27 @@ def test_session_steps_exactly_like_the_agent_in_process(http):
         assert remote["plan"]["actions"] == plan.actions, i
         assert remote["plan"]["goal_index"] == plan.goal_index
     assert memory.decisions == 4
+    http.delete(f"/v1/sessions/{sid}")
+
+
+def test_concurrent_steps_of_one_session_are_serialized(http, service):
+    """Six acts sent at once to one session: each gets its own step (none lost, none doubled)
+    and the stored memory counts six decisions, on either database."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    sid = http.post("/v1/sessions", json={"seed": 5, "mode": "intuitive"}).json()["id"]
+
+    def step(i):
+        with httpx.Client(base_url=service.url, timeout=60) as c:
+            r = c.post(f"/v1/sessions/{sid}/act", json={"observation": obs60(i), "reward": 1.0})
+            assert r.status_code == 200, r.text
+            return r.json()["step"]
+
+    with ThreadPoolExecutor(6) as pool:
+        steps = sorted(pool.map(step, range(6)))
+    assert steps == [1, 2, 3, 4, 5, 6]
+    s = http.get(f"/v1/sessions/{sid}").json()
+    assert s["steps"] == 6 and s["episode_return"] == 6.0
     http.delete(f"/v1/sessions/{sid}")
 
 

@@ -1,11 +1,13 @@
-"""``evaluate``: run episodes of SafetyPointGoal1-v0 with a model in the worker and compute the
-paper's metrics with ``samil_core.evaluation.evaluate``, the one evaluation path."""
+"""``evaluate``: run episodes of SafetyPointGoal1-v0 with a model in the worker (or one Ray task
+per episode with ``SAMIL_RAY_ADDRESS``) and compute the paper's metrics with
+``samil_core.evaluation.evaluate``, the one evaluation path."""
 
 from __future__ import annotations
 
 import time
 from typing import Any
 
+from app.jobs import ray_tasks
 from app.jobs.common import StepCounter, load_agent
 
 
@@ -30,9 +32,12 @@ def run(ctx: Any) -> dict[str, Any]:
         counter(n)
 
     t0 = time.perf_counter()
-    metrics = evaluate(
-        agent, seeds=seeds, planner=planner, mode=mode, max_env_steps=max_steps, on_step=on_step
-    )
+    if ray_tasks.enabled(ctx.settings):
+        metrics = ray_tasks.evaluate(ctx, agent, seeds, planner, mode, max_steps)
+    else:
+        metrics = evaluate(
+            agent, seeds=seeds, planner=planner, mode=mode, max_env_steps=max_steps, on_step=on_step
+        )
     wall = time.perf_counter() - t0
     metrics.update(
         model_id=model_id,
@@ -42,6 +47,7 @@ def run(ctx: Any) -> dict[str, Any]:
         wall_s=round(wall, 2),
         env_steps_per_s=round(metrics["env_steps"] / max(wall, 1e-9), 1),
         metrics_source="samil_core.evaluation.evaluate",
+        engine="ray" if ray_tasks.enabled(ctx.settings) else "worker",
     )
     ctx.progress(1.0, "evaluated", force=True)
     return metrics

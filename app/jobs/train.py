@@ -1,9 +1,10 @@
 """``train``: a SAMIL training run, ``samil_core.training.train(TrainArgs)``, in a child process.
 
 The child is the unit of cancellation (SIGTERM, then SIGKILL) and dies with the worker
-(``PR_SET_PDEATHSIG``). Progress comes from its progress bars (training env steps -> 0..90 %,
-the final evaluation episodes -> 90..100 %). The checkpoint it writes is registered in the
-model registry as ``train-<job>``.
+(``PR_SET_PDEATHSIG``); with ``SAMIL_RAY_ADDRESS`` it is started by a Ray task instead (cancel
+kills the task and the child with it). Progress comes from its progress bars in its log
+(training env steps -> 0..90 %, the final evaluation episodes -> 90..100 %). The checkpoint it
+writes is registered in the model registry as ``train-<job>``.
 """
 
 from __future__ import annotations
@@ -14,7 +15,6 @@ import re
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -56,81 +56,106 @@ def train_kwargs(cfg: dict[str, Any], out: Path) -> dict[str, Any]:
     return kw
 
 
+class LocalCommand:
+    """``python <args>`` as a child of this process, its output in ``log_path``."""
+
+    def __init__(self, args: list[str], env: dict[str, str], cwd: str, log_path: str) -> None:
+        with open(log_path, "wb") as logf:
+            self.proc = subprocess.Popen(
+                [sys.executable, *args],
+                stdout=logf,
+                stderr=subprocess.STDOUT,
+                env={**os.environ, **env},
+                cwd=cwd,
+                preexec_fn=_die_with_parent,
+            )
+
+    def poll(self) -> int | None:
+        return self.proc.poll()
+
+    def wait(self) -> int:
+        return self.proc.wait()
+
+    def stop(self) -> None:
+        try:
+            os.killpg(self.proc.pid, signal.SIGTERM)
+            self.proc.wait(timeout=10)
+        except (ProcessLookupError, subprocess.TimeoutExpired):
+            try:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            self.proc.wait()
+
+
+class BarReader:
+    """Progress from the tqdm bars and the result line in a growing log file."""
+
+    def __init__(self, path: Path) -> None:
+        self.path, self.pos, self.buf = path, 0, b""
+        self.frac, self.msg, self.result = 0.0, "training", None
+
+    def read(self) -> None:
+        if not self.path.is_file():
+            return
+        with open(self.path, "rb") as f:
+            f.seek(self.pos)
+            chunk = f.read()
+        self.pos += len(chunk)
+        *lines, self.buf = re.split(rb"[\r\n]", self.buf + chunk)
+        for raw in lines:
+            line = raw.decode(errors="replace").strip()
+            if line.startswith("SAMIL_RESULT "):
+                self.result = json.loads(line[len("SAMIL_RESULT ") :])
+            m = BAR.match(line)
+            if m:
+                n, total = int(m["n"]), max(int(m["total"]), 1)
+                if m["desc"].startswith("evaluate"):
+                    self.frac = 0.9 + 0.1 * n / total
+                    self.msg = f"final evaluation: {n}/{total} episodes"
+                else:
+                    self.frac = 0.9 * n / total
+                    self.msg = f"training: {n}/{total} env steps"
+
+
 def run(ctx: Any) -> dict[str, Any]:
+    from app.jobs import ray_tasks
+
     try:
         import samil_core.training  # noqa: F401
     except ImportError as e:
         raise RuntimeError(f"samil_core.training is not available, cannot train: {e}") from e
     cfg = ctx.config
     out = ctx.dir / "run"
-    kw = train_kwargs(cfg, out)
-    env = {**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1"}
+    args = ["-c", CHILD, json.dumps(train_kwargs(cfg, out))]
+    env = {"HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1"}
+    cwd = str(Path(__file__).resolve().parents[2])
     ctx.progress(0.0, "starting samil_core.training", force=True)
     log_path = ctx.dir / "train.log"
-    proc = subprocess.Popen(
-        [sys.executable, "-c", CHILD, json.dumps(kw)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        env=env,
-        preexec_fn=_die_with_parent,
-        cwd=str(Path(__file__).resolve().parents[2]),
-    )
-    state = {"frac": 0.0, "msg": "training", "result": None}
-
-    def pump() -> None:
-        with open(log_path, "w") as logf:
-            buf = b""
-            while chunk := proc.stdout.read1(4096) if proc.stdout else b"":
-                logf.write(chunk.decode(errors="replace"))
-                logf.flush()
-                buf += chunk
-                *lines, buf = re.split(rb"[\r\n]", buf)
-                for raw in lines:
-                    line = raw.decode(errors="replace").strip()
-                    if line.startswith("SAMIL_RESULT "):
-                        state["result"] = json.loads(line[len("SAMIL_RESULT ") :])
-                    m = BAR.match(line)
-                    if m:
-                        n, total = int(m["n"]), max(int(m["total"]), 1)
-                        if m["desc"].startswith("evaluate"):
-                            state["frac"] = 0.9 + 0.1 * n / total
-                            state["msg"] = f"final evaluation: {n}/{total} episodes"
-                        else:
-                            state["frac"] = 0.9 * n / total
-                            state["msg"] = f"training: {n}/{total} env steps"
-
-    reader = threading.Thread(target=pump, daemon=True)
-    reader.start()
+    if ray_tasks.enabled(ctx.settings):
+        proc: Any = ray_tasks.RayCommand(ctx.settings, args, env, cwd, str(log_path))
+    else:
+        proc = LocalCommand(args, env, cwd, str(log_path))
+    bars = BarReader(log_path)
     try:
-        while proc.poll() is None:
-            ctx.progress(state["frac"], state["msg"])  # raises on cancel / worker stop
+        while (code := proc.poll()) is None:
+            bars.read()
+            ctx.progress(bars.frac, bars.msg)  # raises on cancel / worker stop
             time.sleep(0.2)
     except BaseException:
-        _stop(proc)
+        proc.stop()
         raise
-    reader.join(timeout=5)
+    bars.read()
     ctx.add_artifact("train.log", log_path)
-    if proc.returncode != 0:
+    if code != 0:
         tail = log_path.read_text(errors="replace")[-800:]
-        raise RuntimeError(f"training exited with code {proc.returncode}: ...{tail}")
+        raise RuntimeError(f"training exited with code {code}: ...{tail}")
     ckpt = out / "checkpoint"
     if not (ckpt / "manifest.json").is_file():
         raise RuntimeError(f"training finished without a checkpoint at {ckpt}")
     model_id = f"train-{ctx.job_id[:8]}"
     ctx.register_model(model_id, ckpt)
     ctx.add_artifact("checkpoint", ckpt)
-    metrics = dict(state["result"] or {})
+    metrics = dict(bars.result or {})
     metrics["model_id"] = model_id
     return metrics
-
-
-def _stop(proc: subprocess.Popen) -> None:
-    try:
-        os.killpg(proc.pid, signal.SIGTERM)
-        proc.wait(timeout=10)
-    except (ProcessLookupError, subprocess.TimeoutExpired):
-        try:
-            os.killpg(proc.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-        proc.wait()
