@@ -10,6 +10,7 @@ from typing import Any
 
 from sqlalchemy import delete, func, select, update
 from sqlalchemy.orm import Session
+from sqlalchemy.orm.attributes import set_committed_value
 
 from app.db import (  # noqa: F401
     ApiKeyRow,
@@ -257,13 +258,16 @@ def get_session(s: Session, session_id: str, lock: bool = False) -> SessionRow:
     return row
 
 
+_STEPPED = ("memory", "steps", "episode_return", "episode_cost", "version", "updated", "expires")
+
+
 def save_step(
     s: Session, row: SessionRow, memory: dict[str, Any], reward: float, cost: float, ttl_s: float
 ) -> bool:
     """Record one decision if nobody stepped the session since ``row`` was read (compare-and-set
     on ``version``); False means a concurrent step won and this one must be planned again."""
     now = utcnow()
-    n = s.execute(
+    new = s.execute(
         update(SessionRow)
         .where(SessionRow.id == row.id, SessionRow.version == row.version)
         .values(
@@ -275,12 +279,15 @@ def save_step(
             updated=now,
             expires=now + dt.timedelta(seconds=ttl_s),
         )
+        .returning(*(getattr(SessionRow, k) for k in _STEPPED))
         .execution_options(synchronize_session=False)
-    ).rowcount
+    ).first()
     s.commit()
-    if n:
-        s.refresh(row)
-    return n == 1
+    if new is None:
+        return False
+    for key, value in zip(_STEPPED, new, strict=True):  # this step's values, not a later one's
+        set_committed_value(row, key, value)
+    return True
 
 
 def delete_session(s: Session, session_id: str) -> None:
