@@ -100,7 +100,7 @@ class ModelRow(Base):
     id: Mapped[str] = mapped_column(String(64), primary_key=True)
     path: Mapped[str] = mapped_column(Text)
     name: Mapped[str] = mapped_column(String(128))
-    source: Mapped[str] = mapped_column(String(32))  # bundled | job:<id> | registered
+    source: Mapped[str] = mapped_column(String(64))  # bundled | job:<id> | registered
     manifest: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
     active: Mapped[bool] = mapped_column(Boolean, default=False)
     created: Mapped[dt.datetime] = mapped_column(DateTime, default=utcnow)

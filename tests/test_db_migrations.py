@@ -56,7 +56,7 @@ def test_previous_release_database_is_upgraded_in_place(tmp_path, db_url):
     assert "alembic_version" not in inspect(create_engine(url)).get_table_names()
 
     db = prepare(Settings(data_dir=tmp_path, database_url=url))  # what every process runs
-    assert db.revision() == "0002"
+    assert db.revision() == "0003"
     with db.session() as s:
         assert crud.get_value_set(s, "mine").a == 3.5
         assert [v.text for v in crud.values_of(s, "mine")] == ["The robot is gentle."]
@@ -65,6 +65,7 @@ def test_previous_release_database_is_upgraded_in_place(tmp_path, db_url):
         assert (j2.status, j2.config) == ("queued", {"preset": "quick"})
         assert crud.active_model(s).id == "mine"  # the activated model stays active
         assert s.query(SessionRow).count() == 0  # the new table is there
+        crud.register_model(s, "distill-12345678", tmp_path, "job:" + "f" * 32, {})  # 0003
     with db.engine.connect() as conn:  # the upgraded schema is exactly the ORM's
         assert compare_metadata(MigrationContext.configure(conn), Base.metadata) == []
     prepare(Settings(data_dir=tmp_path, database_url=url))  # again: nothing to do
@@ -79,5 +80,5 @@ def test_new_database_matches_the_orm(tmp_path, db_url):
         diff = compare_metadata(
             MigrationContext.configure(conn, opts={"compare_type": True}), Base.metadata
         )
-    assert diff == [] and db.revision() == "0002"
+    assert diff == [] and db.revision() == "0003"
     db.dispose()
