@@ -16,7 +16,7 @@ from app import keys
 from app.db import ApiKeyRow
 from app.main import create_app
 from app.settings import Settings
-from tests.conftest import REPO
+from tests.conftest import REPO, database_url
 
 LOCAL = ("127.0.0.1", 50000)
 REMOTE = ("10.1.2.3", 50000)
@@ -34,10 +34,10 @@ def add_key(c: TestClient, name: str, scopes: tuple[str, ...]) -> str:
 
 
 @pytest.fixture(scope="module")
-def auto(tmp_path_factory):
-    """auto mode on loopback, no trusted proxy; keys with each scope."""
+def auto(tmp_path_factory, backend, request):
+    """auto mode on loopback, no trusted proxy; keys with each scope; SQLite and PostgreSQL."""
     d = tmp_path_factory.mktemp("auth-auto")
-    with make(d) as c:
+    with make(d, database_url=database_url(backend, request)) as c:
         c.keys = {sc: add_key(c, sc, (sc,)) for sc in ("read", "write", "admin")}
         c.keys["read,write"] = add_key(c, "rw", ("read", "write"))
         yield c
