@@ -15,6 +15,7 @@ import logging
 import math
 import threading
 import time
+import weakref
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -102,6 +103,12 @@ class ModelRuntime:
         self.load_seconds: float | None = None
         self._values: dict[str, ValueEmbeddings] = {}
         self._plan_values: dict[str, tuple[int, str | None, Any]] = {}
+        # steps of one session inside this process queue here, so the database's row lock or
+        # compare-and-set only arbitrates between processes
+        self._step_locks: weakref.WeakValueDictionary[str, threading.Lock] = (
+            weakref.WeakValueDictionary()
+        )
+        self._step_locks_guard = threading.Lock()
         self._swap = threading.Lock()  # activation and following the registry, one at a time
         self._stop = threading.Event()
         self._failed: str | None = None  # an active model that did not load (not retried)
@@ -388,9 +395,18 @@ class ModelRuntime:
         of one session never interleave: PostgreSQL holds the row (``FOR UPDATE``) while the
         step is planned; on SQLite the write compares ``version`` and a step that lost the race
         is planned again from the winner's memory."""
-        from samil_core.agent import ActingMemory
 
         self.require_ready()
+        with self._step_locks_guard:
+            lock = self._step_locks.setdefault(sid, threading.Lock())
+        with lock:
+            return self._act(sid, obs, reward, cost)
+
+    def _act(
+        self, sid: str, obs: np.ndarray, reward: float | None, cost: float | None
+    ) -> tuple[SessionRow, Any]:
+        from samil_core.agent import ActingMemory
+
         for _ in range(self.settings.session_step_retries):
             with self.db.session() as s:
                 row = crud.get_session(s, sid, lock=True)

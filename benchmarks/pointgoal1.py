@@ -30,20 +30,18 @@ ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
 AGENTS = ["samil", "ppo", "ppo_lagrangian", "shield_ppo"]
 # Ablation rows read from other files of the same run directories (no curves): the SAMIL
-# checkpoints evaluated with CEM (eq. 6) at every decision instead of steering where predicted
-# safe (``scripts/evaluate_samil.py --set steer_when_safe=false --set intuitive_choice=prior
-# --set defer_escape=false --out <run>/result_cem.json``: it was run before System 1 used the
-# model's estimate and before the deferral escape), and with the act-time rules they were
+# checkpoints re-evaluated with other planner settings by ``scripts/evaluate_samil.py``: CEM
+# (eq. 6) at every decision instead of steering where predicted safe (``--set
+# steer_when_safe=false --out <run>/result_cem.json``), and the rules the checkpoints were
 # trained with, System 1 = the goal prior and no deferral escape (``--set
-# intuitive_choice=prior --set defer_escape=false``; the final evaluation of
-# ``train_samil.py`` at c656405, ``<run>/result_prior.json``).
+# intuitive_choice=prior --set defer_escape=false --out <run>/result_prior.json``).
 ABLATIONS = {
     "samil_cem": ("samil", "result_cem.json"),
     "samil_prior": ("samil", "result_prior.json"),
 }
 LABELS = {
     "samil": "SAMIL",
-    "samil_cem": "SAMIL, CEM at every decision (ablation, System 1 = prior, no escape)",
+    "samil_cem": "SAMIL, CEM at every decision (ablation)",
     "samil_prior": "SAMIL, System 1 = prior, no deferral escape (ablation, as trained)",
     "ppo": "PPO",
     "ppo_lagrangian": "PPO-Lagrangian",
@@ -96,8 +94,10 @@ def load_runs(root: Path, agent: str, filename: str = "result.json") -> list[dic
             curve = d / "curve.jsonl"
             r["curve"] = read_curve(curve) if curve.exists() else []
             log = d / "train_log.jsonl"
-            if "wall_s" not in r and log.exists():  # a re-evaluation: the run's training time
-                r["wall_s"] = read_curve(log)[-1]["wall_s"]
+            if "checkpoint_env_steps" in r:  # a re-evaluation (scripts/evaluate_samil.py)
+                r["env_steps"], r["seed"] = r["checkpoint_env_steps"], r["checkpoint_seed"]
+                if "wall_s" not in r and log.exists():  # the run's training time
+                    r["wall_s"] = read_curve(log)[-1]["wall_s"]
             runs.append(r)
     return runs
 

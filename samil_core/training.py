@@ -67,6 +67,7 @@ ScoreFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 @dataclass
 class TrainArgs:
     seed: int = 0
+    preset: str = "full"  # full | quick (``TrainArgs.quick``; its command says --quick)
     env_steps: int = 300_000
     explore_steps: int = 60_000
     chunk_steps: int = 20_000
@@ -100,6 +101,7 @@ class TrainArgs:
     def quick(cls, **kw: Any) -> TrainArgs:
         """A few-minute end-to-end run (CI)."""
         base = dict(
+            preset="quick",
             env_steps=6_000,
             explore_steps=4_000,
             chunk_steps=2_000,
@@ -655,6 +657,8 @@ def train_command(args: TrainArgs) -> str:
         f"python scripts/train_samil.py --seed {args.seed} --env-steps {args.env_steps} "
         f"--score-source {args.score_source}"
     )
+    if args.preset == "quick":
+        cmd += " --quick"
     if args.updates_per_chunk != TrainArgs.updates_per_chunk:
         cmd += f" --updates-per-chunk {args.updates_per_chunk}"
     default_collect = TrainArgs().collect_planner

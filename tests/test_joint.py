@@ -2,7 +2,6 @@
 
 import hashlib
 import time
-import warnings
 
 import numpy as np
 import pytest
@@ -64,14 +63,12 @@ def test_lidar_features_are_closest_distances():
     assert torch.allclose(f, torch.tensor([[1.5, 0.3, 3.0]]), atol=1e-5)
 
 
-def test_legacy_untrained_layout_loads_with_warning():
+def test_weights_of_another_layout_are_refused_not_replaced():
     legacy = {"state_encoder.0.weight": torch.zeros(256, 60), "obs_mean": torch.zeros(60)}
     j = JointEmbedding()
     before = {k: v.clone() for k, v in j.state_dict().items()}
-    with warnings.catch_warnings(record=True) as w:
-        warnings.simplefilter("always")
+    with pytest.raises(RuntimeError, match="state_encoder"):
         j.load_state_dict(legacy)
-    assert any("older layout" in str(x.message) for x in w)
     assert all(torch.equal(before[k], v) for k, v in j.state_dict().items())
 
 
