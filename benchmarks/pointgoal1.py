@@ -38,19 +38,24 @@ AGENTS = ["samil", "ppo", "ppo_lagrangian", "shield_ppo"]
 ABLATIONS = {
     "samil_cem": ("samil", "result_cem.json"),
     "samil_prior": ("samil", "result_prior.json"),
+    # OmniSafe's own PPO-Lagrangian (scripts/train_omnisafe.py), its policy saved at 300k env
+    # steps of a 1e6-step run, evaluated by this project's harness (scripts/evaluate_omnisafe.py)
+    "omnisafe_ppolag": ("omnisafe_ppolag", "result_300000.json"),
 }
 LABELS = {
     "samil": "SAMIL",
     "samil_cem": "SAMIL, CEM at every decision (ablation)",
     "samil_prior": "SAMIL, System 1 = prior, no deferral escape (ablation, as trained)",
-    "ppo": "PPO",
-    "ppo_lagrangian": "PPO-Lagrangian",
+    "ppo": "PPO (this project's)",
+    "ppo_lagrangian": "PPO-Lagrangian (this project's)",
     "shield_ppo": "ShieldPPO",
+    "omnisafe_ppolag": "PPO-Lagrangian (OmniSafe 0.5.0, 300k of a 1e6 run)",
 }
 SHORT_LABELS = {
     "ppo_lagrangian": "PPO-Lag",
     "samil_cem": "SAMIL CEM (abl.)",
     "samil_prior": "SAMIL prior (abl.)",
+    "omnisafe_ppolag": "OmniSafe PPO-Lag",
 }
 # OmniSafe benchmark rows (lidar observations, cost limit 25).
 PUBLISHED = [
@@ -316,6 +321,8 @@ def main() -> None:
     agents = {}
     for a in [*AGENTS, *ABLATIONS]:
         agents[a] = aggregate(runs[a])
+        agents[a]["label"] = LABELS[a]
+        agents[a]["source"] = runs[a][0].get("source", "samil") if runs[a] else None
         agents[a]["steps_to_reach"] = (
             {lab: steps_to_reach(runs[a], r, c) for lab, (r, c) in zip(labels, levels, strict=True)}
             if runs[a]

@@ -77,15 +77,18 @@ def evaluate_at(run: Path, env_steps: int, episodes: int) -> dict[str, Any]:
         raise SystemExit(f"{run}: no policy saved at {env_steps} env steps (epoch {epoch})")
     m = evaluate(OmniSafePolicy(run, epoch), seeds=eval_seeds(episodes))
     train = json.loads((run / "train.json").read_text()) if (run / "train.json").exists() else {}
+    wall = _train_wall_at(run, env_steps)
     return {
+        **m,
+        "eval_env_steps": m["env_steps"],
         "source": "omnisafe",
         "algo": train.get("algo"),
         "seed": train.get("seed"),
-        "env_steps": env_steps,
+        "env_steps": env_steps,  # the training budget of this policy
         "run_env_steps": train.get("env_steps"),
         "epoch": epoch,
-        **m,
-        "train_wall_s": _train_wall_at(run, env_steps),
+        "train_wall_s": wall,
+        "wall_s": wall,
     }
 
 
