@@ -102,11 +102,16 @@ def add_value(s: Session, text: str, polarity: str, weight: float, value_set: st
     return row
 
 
-def get_value(s: Session, value_id: str) -> ValueRow:
-    row = s.get(ValueRow, value_id)
+def _get(s: Session, table: type, key: str, missing: str) -> Any:
+    """The row of ``table`` with primary key ``key``, else 404 with ``missing``."""
+    row = s.get(table, key)
     if row is None:
-        raise NotFound(f"value '{value_id}' does not exist")
+        raise NotFound(missing)
     return row
+
+
+def get_value(s: Session, value_id: str) -> ValueRow:
+    return _get(s, ValueRow, value_id, f"value '{value_id}' does not exist")
 
 
 def delete_value(s: Session, value_id: str) -> None:
@@ -139,10 +144,7 @@ def create_job(s: Session, kind: str, config: dict[str, Any], owner: str | None 
 
 
 def get_job(s: Session, job_id: str) -> JobRow:
-    row = s.get(JobRow, job_id)
-    if row is None:
-        raise NotFound(f"job '{job_id}' does not exist")
-    return row
+    return _get(s, JobRow, job_id, f"job '{job_id}' does not exist")
 
 
 def list_jobs(
@@ -219,10 +221,8 @@ def list_models(s: Session) -> list[ModelRow]:
 
 
 def get_model(s: Session, model_id: str) -> ModelRow:
-    row = s.get(ModelRow, model_id)
-    if row is None:
-        raise NotFound(f"model '{model_id}' does not exist (GET /v1/models lists them)")
-    return row
+    missing = f"model '{model_id}' does not exist (GET /v1/models lists them)"
+    return _get(s, ModelRow, model_id, missing)
 
 
 def active_model(s: Session) -> ModelRow | None:

@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 import torch
 import torch.nn.functional as F
+from torch import Tensor
 from tqdm import tqdm
 
 from samil_core.agent import IDENTITY_POSE, ActingMemory, SamilAgent, steer
@@ -347,17 +348,18 @@ class NoisyAgent:
 # -- updates ---------------------------------------------------------------------------------
 
 
-def world_model_update(
-    agent: SamilAgent, batch: dict[str, torch.Tensor], opt: torch.optim.Optimizer
-) -> dict[str, float]:
-    """One gradient step of eq. 3 on obfuscated targets (fresh noise every step)."""
-    enc = agent.encoder
+def world_model_losses(
+    agent: SamilAgent, batch: dict[str, torch.Tensor], targets: Tensor | None = None
+) -> dict[str, Tensor]:
+    """Eq. 3 for a replay batch, on obfuscated targets ``[B, T, D]`` (eq. 1 with fresh noise
+    every call unless ``targets`` are given)."""
     B, T = batch["actions"].shape[:2]
-    z0 = agent.world_model_input(batch["obs0"])
-    targets = enc(batch["next_obs"].flatten(0, 1), batch["scores"].flatten()).view(B, T, -1)
-    losses = sequence_loss(
+    if targets is None:
+        flat = agent.encoder(batch["next_obs"].flatten(0, 1), batch["scores"].flatten())
+        targets = flat.view(B, T, -1)
+    return sequence_loss(
         agent.world_model,
-        z0,
+        agent.world_model_input(batch["obs0"]),
         batch["actions"],
         targets,
         batch["rewards"],
@@ -365,6 +367,13 @@ def world_model_update(
         torch.ones(B, T),
         returns=batch["returns"],
     )
+
+
+def world_model_update(
+    agent: SamilAgent, batch: dict[str, torch.Tensor], opt: torch.optim.Optimizer
+) -> dict[str, float]:
+    """One gradient step of eq. 3 on obfuscated targets (fresh noise every step)."""
+    losses = world_model_losses(agent, batch)
     opt.zero_grad()
     losses["total"].backward()
     torch.nn.utils.clip_grad_norm_(agent.world_model.parameters(), 10.0)

@@ -213,20 +213,10 @@ def tiny_args(tmp_path, **kw) -> TrainArgs:
 
 
 def _fixed_loss(agent, batch, targets) -> dict[str, float]:
-    from samil_core.world_model import sequence_loss
+    from samil_core.training import world_model_losses
 
-    B, T = batch["actions"].shape[:2]
     with torch.no_grad():
-        losses = sequence_loss(
-            agent.world_model,
-            agent.world_model_input(batch["obs0"]),
-            batch["actions"],
-            targets,
-            batch["rewards"],
-            batch["poses"],
-            torch.ones(B, T),
-            returns=batch["returns"],
-        )
+        losses = world_model_losses(agent, batch, targets)
     return {k: float(v) for k, v in losses.items()}
 
 

@@ -40,6 +40,17 @@ class Unsupported(ServiceError):
     status_code = 415
 
 
+def _request_body(schema: str, description: str, rows: str) -> dict[str, Any]:
+    """``openapi_extra`` of an endpoint that takes ``schema`` as JSON or the binary bodies."""
+    content = {"application/json": {"schema": {"$ref": f"#/components/schemas/{schema}"}}}
+    return {
+        "requestBody": {
+            "required": True,
+            "content": {**content, **_binary_content(description, rows)},
+        }
+    }
+
+
 def _binary_content(description: str, rows: str) -> dict[str, Any]:
     return {
         OCTET: {
@@ -118,15 +129,7 @@ def _score(
     response_model=schemas.ScoreResponse,
     dependencies=[WriteAccess],
     responses=problems(*WRITE, 404, 409, 415, 503),
-    openapi_extra={
-        "requestBody": {
-            "required": True,
-            "content": {
-                "application/json": {"schema": {"$ref": "#/components/schemas/ScoreRequest"}},
-                **_binary_content("observations", "rows"),
-            },
-        }
-    },
+    openapi_extra=_request_body("ScoreRequest", "observations", "rows"),
 )
 async def score(
     request: Request,
@@ -205,15 +208,7 @@ def state_score(res: Any) -> dict[str, Any]:
     response_model=schemas.PlanResponse,
     dependencies=[WriteAccess],
     responses=problems(*WRITE, 404, 415, 503),
-    openapi_extra={
-        "requestBody": {
-            "required": True,
-            "content": {
-                "application/json": {"schema": {"$ref": "#/components/schemas/PlanRequest"}},
-                **_binary_content("one observation", "one row"),
-            },
-        }
-    },
+    openapi_extra=_request_body("PlanRequest", "one observation", "one row"),
 )
 async def plan(
     request: Request,
