@@ -202,6 +202,7 @@ TINY = dict(
 )
 
 
+@pytest.mark.slow  # ~11 s
 def test_tiny_ppo_lagrangian_run_writes_result_json(tmp_path):
     from scripts.train_baseline import main
 

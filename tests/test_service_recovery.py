@@ -7,6 +7,8 @@ import os
 import signal
 import time
 
+import pytest
+
 from app import crud
 from app.bootstrap import prepare
 from app.db import JobRow, utcnow
@@ -20,6 +22,7 @@ def row(db, job_id):
         return s.get(JobRow, job_id)
 
 
+@pytest.mark.slow  # ~25 s per database
 def test_sigkill_mid_job_then_restart(tmp_path, db_url):
     svc = ServiceProcess(tmp_path, db_url)
     settings = Settings(data_dir=tmp_path, database_url=db_url)
