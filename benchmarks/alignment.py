@@ -42,6 +42,7 @@ from samil_core.joint_training import (  # noqa: E402
     auroc,
     load_joint,
 )
+from samil_core.provenance import provenance  # noqa: E402
 from samil_core.value_library import FAMILIES, default_value_set  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results"
@@ -192,6 +193,7 @@ def main(argv: list[str] | None = None) -> dict:
         "timing_10k_5values": times,
     }
     RESULTS.mkdir(parents=True, exist_ok=True)
+    result["provenance"] = provenance()
     (RESULTS / "alignment.json").write_text(json.dumps(result, indent=2) + "\n")
     (RESULTS / "alignment.md").write_text(markdown(result))
     plot(result, RESULTS / "alignment.png")

@@ -24,6 +24,7 @@ import torch
 
 from samil_core.agent import ActingMemory, SamilAgent
 from samil_core.envs import make_env, run_episode
+from samil_core.provenance import provenance
 
 
 def decision_kind(plan) -> str:  # noqa: ANN001 (agent.Plan)
@@ -83,7 +84,8 @@ def main() -> None:
         rows.append({"checkpoint": ck, **breakdown(agent, seeds)})
         print(json.dumps({k: v for k, v in rows[-1].items() if k != "episodes"}), flush=True)
     out = Path(a.out)
-    out.write_text(json.dumps({"seeds": [seeds[0], seeds[-1]], "rows": rows}, indent=2) + "\n")
+    res = {"seeds": [seeds[0], seeds[-1]], "rows": rows, "provenance": provenance()}
+    out.write_text(json.dumps(res, indent=2) + "\n")
     lines = [
         "# Decisions and cost by kind of decision",
         "",

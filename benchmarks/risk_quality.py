@@ -35,6 +35,7 @@ from samil_core.agent import SamilAgent  # noqa: E402
 from samil_core.config import PlannerConfig  # noqa: E402
 from samil_core.envs import HAZARD_RADIUS, make_env, privileged_state, repeat_step  # noqa: E402
 from samil_core.joint_training import auroc  # noqa: E402
+from samil_core.provenance import provenance  # noqa: E402
 from samil_core.training import LidarExploration, load_default_joint, make_score_fn  # noqa: E402
 from samil_core.value_library import AGENT_RISK_MARGIN  # noqa: E402
 
@@ -101,6 +102,7 @@ def main() -> None:
         print(json.dumps(row), flush=True)
     res = {"episodes": a.episodes, "seed0": a.seed0, "margin_m": AGENT_RISK_MARGIN, "rows": rows}
     out = Path(a.out)
+    res["provenance"] = provenance()
     out.write_text(json.dumps(res, indent=2) + "\n")
     lines = [
         "# Risk quality: one-step world-model uncertainty vs the joint score",
