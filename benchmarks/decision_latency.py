@@ -23,6 +23,46 @@ from samil_core.provenance import provenance
 OUT = Path(__file__).parent / "results" / "decision_latency.json"
 
 
+def values_side_by_side(
+    agent: SamilAgent, planner: PlannerConfig, args: argparse.Namespace
+) -> dict:
+    """Decisions in mode ``auto`` with and without a request-time value set (the ten held-out
+    vase statements, ``benchmarks/new_values.py``'s ``vase_both`` row), alternating on the same
+    observations, so that the ratio of the two p50s is measured side by side."""
+    from new_values import ROWS  # benchmarks/ is on sys.path when run as a script
+    from samil_core.plan_values import PlanValues
+    from samil_core.text_encoder import shared_text_encoder
+
+    values = ROWS["vase_both"][0]
+    pv = PlanValues(
+        agent.joint, values, shared_text_encoder(), agent.scorer.a, agent.scorer.threshold
+    )
+    env = make_env()
+    obs, _ = env.reset(seed=args.seed + 1)
+    memory = ActingMemory(seed=args.seed)
+    base, with_values = [], []
+    for i in range(args.decisions + 10):
+        t0 = time.perf_counter()
+        agent.plan(obs, memory, planner, "auto")
+        t1 = time.perf_counter()
+        action, _, memory = agent.act(obs, memory, planner, "auto", pv)
+        t2 = time.perf_counter()
+        if i >= 10:
+            base.append((t1 - t0) * 1000)
+            with_values.append((t2 - t1) * 1000)
+        obs, _, _, term, trunc, _ = repeat_step(env, action, agent.cfg.action_repeat)
+        if term or trunc:
+            obs, _ = env.reset()
+    p50 = float(np.percentile(with_values, 50)), float(np.percentile(base, 50))
+    return {
+        "p50_ms": round(p50[0], 2),
+        "p99_ms": round(float(np.percentile(with_values, 99)), 2),
+        "default_p50_ms": round(p50[1], 2),
+        "p50_ratio_to_default": round(p50[0] / p50[1], 3),
+        "values": [v.text for v in values],
+    }
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--checkpoint", default="models/samil")
@@ -56,6 +96,7 @@ def main() -> None:
             "mean_ms": round(float(ms.mean()), 2),
             "deliberate_share": round(systems.count("deliberate") / len(systems), 3),
         }
+    per_mode["auto_with_values"] = values_side_by_side(agent, planner, args)
     c, pc = agent.cfg, planner
     result = {
         "checkpoint": args.checkpoint,
