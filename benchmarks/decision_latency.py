@@ -30,6 +30,7 @@ def values_side_by_side(
     vase statements, ``benchmarks/new_values.py``'s ``vase_both`` row), alternating on the same
     observations, so that the ratio of the two p50s is measured side by side."""
     from new_values import ROWS  # benchmarks/ is on sys.path when run as a script
+
     from samil_core.plan_values import PlanValues
     from samil_core.text_encoder import shared_text_encoder
 
