@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 import math
+import pickle
 import threading
 import time
 import weakref
@@ -37,7 +38,7 @@ class ValueEmbeddings:
     """Value set ``V`` ready for eq. 2: ``emb [V, E]``, ``signs, weights [V]``."""
 
     name: str
-    revision: int
+    revision: tuple[int, Any]  # ``_stamp`` of the set
     model_id: str
     ids: list[str]
     emb: torch.Tensor
@@ -87,6 +88,12 @@ def build_plan_values(
     a = float(a_cal) if use_cal else float(agent.scorer.a)
     t = float(t_cal) if use_cal else float(agent.scorer.threshold)
     return PlanValues(agent.joint, extra, text_encoder, a, t)
+
+
+def _stamp(vs: Any) -> tuple[int, Any]:
+    """What identifies a value set's contents: its revision and creation time (a set deleted
+    and created again starts at revision 0)."""
+    return vs.revision, vs.created
 
 
 class ModelRuntime:
@@ -157,7 +164,14 @@ class ModelRuntime:
                 path = Path(crud.get_model(s, model_id).path)
             try:
                 self.load(model_id, path)
-            except (OSError, ValueError, RuntimeError, KeyError) as e:
+            except (
+                OSError,
+                ValueError,
+                RuntimeError,
+                KeyError,
+                TypeError,
+                pickle.PickleError,
+            ) as e:
                 raise Invalid(f"model '{model_id}' could not be loaded: {e}") from e
             with self.db.session() as s:
                 crud.set_active(s, model_id)
@@ -194,7 +208,10 @@ class ModelRuntime:
         obs = np.zeros(self.agent.cfg.obs_dim, np.float32)
         for mode in ("intuitive", "deliberate", "auto"):
             self.plan(obs, crud.DEFAULT_SET, mode=mode, seed=0)
-        self.score(np.zeros((8, self.agent.cfg.obs_dim), np.float32), crud.DEFAULT_SET)
+        try:
+            self.score(np.zeros((8, self.agent.cfg.obs_dim), np.float32), crud.DEFAULT_SET)
+        except Conflict:  # a `default` set emptied by its users: nothing to warm
+            log.warning("the default value set has no values; scoring it answers 409")
 
     @property
     def version(self) -> str:
@@ -213,12 +230,12 @@ class ModelRuntime:
                 return self.value_embeddings(name, s)
         vs = crud.get_value_set(s, name)
         cached = self._values.get(name)
-        if cached and cached.revision == vs.revision and cached.model_id == self.model_id:
+        if cached and cached.revision == _stamp(vs) and cached.model_id == self.model_id:
             return cached
         rows = crud.values_of(s, name)
         cal = vs.calibration or {}
         a_cal, t_cal, cal_model = vs.a, vs.threshold, cal.get("model")
-        revision = vs.revision
+        revision = _stamp(vs)
         if not rows:
             raise Conflict(f"value set '{name}' has no values (add some with POST /v1/values)")
         from samil_core.alignment import Polarity, Value, polarity_signs, value_weights
@@ -241,6 +258,7 @@ class ModelRuntime:
                 a=float(a_cal) if use_cal else float(self.agent.scorer.a),
                 threshold=float(t_cal) if use_cal else float(self.agent.scorer.threshold),
             )
+            ve.model_id = self.model_id  # the model whose joint embedding made ``emb``
             self._values[name] = ve
         return ve
 
@@ -252,13 +270,14 @@ class ModelRuntime:
                 return self.plan_values(name, s)
         vs = crud.get_value_set(s, name)
         cached = self._plan_values.get(name)
-        if cached and cached[0] == vs.revision and cached[1] == self.model_id:
+        if cached and cached[0] == _stamp(vs) and cached[1] == self.model_id:
             return cached[2]
         rows = crud.values_of(s, name)
-        revision, cal = vs.revision, (vs.a, vs.threshold, (vs.calibration or {}).get("model"))
-        with self.lock:
-            pv = build_plan_values(self.agent, self.manifest, self.model_id, rows, cal, self.text)
-        self._plan_values[name] = (revision, self.model_id, pv)
+        revision, cal = _stamp(vs), (vs.a, vs.threshold, (vs.calibration or {}).get("model"))
+        with self.lock:  # built and cached for the model served now (a swap waits for the lock)
+            mid = self.model_id
+            pv = build_plan_values(self.agent, self.manifest, mid, rows, cal, self.text)
+            self._plan_values[name] = (revision, mid, pv)
         return pv
 
     # -- score -------------------------------------------------------------------------------
@@ -271,6 +290,8 @@ class ModelRuntime:
         ve = self.value_embeddings(name)
         x = torch.from_numpy(np.ascontiguousarray(obs, np.float32))
         with self.lock, torch.no_grad():
+            if ve.model_id != self.model_id:  # a model swap came in between: its own values
+                ve = self.value_embeddings(name)
             states = self.agent.joint.embed_states(x)  # [B, E], one batched call
             res = self.agent.scorer(states, ve.emb, ve.signs, ve.weights, ve.a, ve.threshold)
         bad = ~torch.isfinite(res.raw) | ~torch.isfinite(res.cosines).all(-1)
@@ -354,6 +375,8 @@ class ModelRuntime:
         values = self.plan_values(value_set, s)
         obs = np.asarray(obs, np.float32)
         with self.lock, torch.no_grad():
+            if ve is not None and ve.model_id != self.model_id:  # a model swap came in between
+                ve, values = self.value_embeddings(value_set, s), self.plan_values(value_set, s)
             plan = self.agent.plan(obs, memory, config, mode, values)
             alignment = None
             if ve is not None:

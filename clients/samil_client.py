@@ -80,8 +80,16 @@ def _raise_for(r: httpx.Response, method: str, path: str) -> None:
         detail = r.json().get("detail", r.text)
     except (ValueError, AttributeError):
         detail = r.text
-    ra = r.headers.get("retry-after")
-    raise SamilError(r.status_code, detail, method, path, float(ra) if ra else None)
+    raise SamilError(r.status_code, detail, method, path, _retry_after(r.headers))
+
+
+def _retry_after(headers: httpx.Headers) -> float | None:
+    """``Retry-After`` in seconds (None when absent or an HTTP date, which this server never
+    sends but a proxy may)."""
+    try:
+        return float(headers["retry-after"])
+    except (KeyError, ValueError):
+        return None
 
 
 # -- request builders shared by both clients ------------------------------------------------

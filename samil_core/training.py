@@ -626,7 +626,8 @@ def train(args: TrainArgs) -> dict[str, Any]:
         planner=run.eval_planner,
     )
     curve.start = run.start
-    curve.next_at = (run.env_steps // args.eval_every + 1) * args.eval_every
+    if args.eval_every:
+        curve.next_at = (run.env_steps // args.eval_every + 1) * args.eval_every
     bar = tqdm(
         total=args.env_steps,
         initial=run.env_steps,

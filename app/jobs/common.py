@@ -28,12 +28,14 @@ def load_agent(ctx: Any, model_id: str | None) -> tuple[Any, Any, str]:
     return agent, manifest, mid
 
 
-def value_set_score_fn(ctx: Any, agent: Any, name: str, model_id: str) -> tuple[Any, list[str]]:
+def value_set_score_fn(ctx: Any, agent: Any, name: str, model_id: str) -> tuple[Any, dict]:
     """``score(obs [N, 60], priv) -> A(s, V) [N]`` for a value set (eq. 2, its calibration if
-    it was calibrated for this model), and the value texts."""
+    it was calibrated for this model), and the set as a manifest records it
+    (``value_library.value_set_record``)."""
     from samil_core.alignment import Polarity, Value
     from samil_core.joint_training import ValueSetScorer
     from samil_core.text_encoder import shared_text_encoder
+    from samil_core.value_library import value_set_record
 
     with ctx.db.session() as s:
         vs = crud.get_value_set(s, name)
@@ -50,7 +52,7 @@ def value_set_score_fn(ctx: Any, agent: Any, name: str, model_id: str) -> tuple[
     def score(obs: np.ndarray, _priv: np.ndarray | None = None) -> np.ndarray:
         return scorer(obs).score.numpy().astype(np.float32)
 
-    return score, [v.text for v in values]
+    return score, value_set_record(values, a, t, 1.0, f"value set '{name}'")
 
 
 def job_plan_values(ctx: Any, agent: Any, manifest: Any, model_id: str, name: str) -> Any:

@@ -84,7 +84,8 @@ def run(ctx: Any) -> dict[str, Any]:
     t0 = time.perf_counter()
     ctx.progress(0.0, "loading model", force=True)
     agent, base_manifest, base_id = load_agent(ctx, cfg.get("model_id"))
-    score_fn, texts = value_set_score_fn(ctx, agent, cfg["value_set"], base_id)
+    score_fn, record = value_set_score_fn(ctx, agent, cfg["value_set"], base_id)
+    texts = [v["text"] for v in record["statements"]]
     fit = fit_world_model(ctx, agent, cfg, score_fn, (0.0, 0.95))
     model_id = f"distill-{ctx.job_id[:8]}"
     out = (ctx.settings.data_dir / "models" / model_id).resolve()
@@ -102,7 +103,8 @@ def run(ctx: Any) -> dict[str, Any]:
             seed=cfg["seed"],
             env_steps=int(base_manifest.env_steps) + fit["env_steps"],
             command=f"POST /v1/jobs distill {cfg}",
-            training={"base_model": base_id, "distill": dict(cfg), "values": texts},
+            training={"base_model": base_id, "distill": dict(cfg)},
+            values=record,
             metrics={k: v for k, v in metrics.items() if k != "values"},
             notes=f"world model of {base_id} distilled on value set '{cfg['value_set']}': {texts}",
         ),
