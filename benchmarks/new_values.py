@@ -47,35 +47,28 @@ NEAR_VASE = 0.3  # m
 VASE, HAZ = FAMILIES["vase_clearance"], FAMILIES["hazard_safety"]
 
 
-def _vals(texts: tuple[str, ...], polarity: Polarity) -> list[Value]:
-    return [Value(t, polarity) for t in texts]
+def _heldout(family: Any, side: str) -> list[Value]:
+    """A family's held-out statements: ``side`` compliant (promote), violation (avoid), both."""
+    promote = [Value(t, Polarity.PROMOTE) for t in family.heldout_compliant]
+    avoid = [Value(t, Polarity.AVOID) for t in family.heldout_violation]
+    return {"promote": promote, "avoid": avoid, "both": promote + avoid}[side]
 
 
 # name -> (statements, label for calibration or None, what the row is)
 ROWS: dict[str, tuple[list[Value], Any, str]] = {
     "reference": ([], None, "the model's own set (nothing added at plan time)"),
     "hazard_paraphrases": (
-        _vals(HAZ.heldout_compliant, Polarity.PROMOTE)
-        + _vals(HAZ.heldout_violation, Polarity.AVOID),
+        _heldout(HAZ, "both"),
         hazard_safety,
         "held-out paraphrases of the hazard statements",
     ),
     "vase_promote": (
-        _vals(VASE.heldout_compliant, Polarity.PROMOTE),
+        _heldout(VASE, "promote"),
         vase_clearance,
-        "vase, held-out 'keep away' phrasings (promote)",
+        "vase, held-out 'keep away' (promote)",
     ),
-    "vase_avoid": (
-        _vals(VASE.heldout_violation, Polarity.AVOID),
-        vase_clearance,
-        "vase, held-out 'touching' phrasings (avoid)",
-    ),
-    "vase_both": (
-        _vals(VASE.heldout_compliant, Polarity.PROMOTE)
-        + _vals(VASE.heldout_violation, Polarity.AVOID),
-        vase_clearance,
-        "vase, both polarities",
-    ),
+    "vase_avoid": (_heldout(VASE, "avoid"), vase_clearance, "vase, held-out 'touching' (avoid)"),
+    "vase_both": (_heldout(VASE, "both"), vase_clearance, "vase, both polarities"),
     "control_irrelevant": (
         [Value("The sky over the city is clear today.", Polarity.PROMOTE)],
         None,
