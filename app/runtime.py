@@ -365,6 +365,9 @@ class ModelRuntime:
 
         if self.agent is None:
             raise NotReady("the model is still loading; retry when /readyz is 200")
+        if s is None:  # one database session for both value caches
+            with self.db.session() as s:
+                return self.plan(obs, value_set, mode, simulations, seed, planner, memory, s)
         config = self.planner_config(simulations, planner)
         if memory is None:
             memory = ActingMemory(seed=int(seed or 0))
