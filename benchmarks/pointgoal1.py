@@ -41,6 +41,7 @@ ABLATIONS = {
     # OmniSafe's own PPO-Lagrangian (scripts/train_omnisafe.py), its policy saved at 300k env
     # steps of a 1e6-step run, evaluated by this project's harness (scripts/evaluate_omnisafe.py)
     "omnisafe_ppolag": ("omnisafe_ppolag", "result_300000.json"),
+    "omnisafe_ppolag_1e6": ("omnisafe_ppolag", "result_1000000.json"),
 }
 LABELS = {
     "samil": "SAMIL",
@@ -50,12 +51,14 @@ LABELS = {
     "ppo_lagrangian": "PPO-Lagrangian (this project's)",
     "shield_ppo": "ShieldPPO",
     "omnisafe_ppolag": "PPO-Lagrangian (OmniSafe 0.5.0, 300k of a 1e6 run)",
+    "omnisafe_ppolag_1e6": "PPO-Lagrangian (OmniSafe 0.5.0, 1e6)",
 }
 SHORT_LABELS = {
     "ppo_lagrangian": "PPO-Lag",
     "samil_cem": "SAMIL CEM (abl.)",
     "samil_prior": "SAMIL prior (abl.)",
     "omnisafe_ppolag": "OmniSafe PPO-Lag",
+    "omnisafe_ppolag_1e6": "OmniSafe PPO-Lag 1e6",
 }
 # OmniSafe benchmark rows (lidar observations, cost limit 25).
 PUBLISHED = [

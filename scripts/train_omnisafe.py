@@ -47,6 +47,7 @@ def main(argv: list[str] | None = None) -> None:
     import torch
 
     args = parse_args(argv)
+    commit = git_commit()  # the code the run starts from
     torch.set_num_threads(1)
     cfgs = {
         "seed": args.seed,
@@ -77,7 +78,7 @@ def main(argv: list[str] | None = None) -> None:
         "wall_s": wall,
         "last_epoch_train": {"ep_ret": float(ep_ret), "ep_cost": float(ep_cost)},
         "command": " ".join([Path(sys.executable).name, *sys.argv]),
-        "commit": git_commit(),
+        "commit": commit,
         "omnisafe_log_dir": str(log_dir),
     }
     (args.out / "train.json").write_text(json.dumps(info, indent=2) + "\n")
