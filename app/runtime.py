@@ -64,18 +64,35 @@ def _all_finite(x: Any) -> bool:
     return True
 
 
+def set_calibration(
+    agent: Any, manifest: Any, model_id: str | None, vs: Any, values: list[Any]
+) -> tuple[float, float, str]:
+    """Eq. 2's ``(a, threshold, source)`` for value set row ``vs`` holding ``values`` under a
+    model: the set's own calibration when it was calibrated for this model; else, when its
+    statements are one of the sets the model learned (its manifest), that set's calibration;
+    else the model's generic one (``agent.scorer``). The one rule for scores, plans and jobs."""
+    from samil_core.value_library import record_sets
+
+    cal = vs.calibration or {}
+    if vs.a is not None and vs.threshold is not None and cal.get("model") == model_id:
+        return float(vs.a), float(vs.threshold), "value set"
+    own = {(v.text, v.polarity.value, float(v.weight)) for v in values}
+    for rec in record_sets(getattr(manifest, "values", None) or {}):
+        learned = {
+            (d["text"], d["polarity"], float(d["weight"])) for d in rec.get("statements", [])
+        }
+        if learned and learned == own and "calibration" in rec:
+            c = rec["calibration"]
+            return float(c["a"]), float(c["threshold"]), f"model ({c.get('label', 'learned')})"
+    return float(agent.scorer.a), float(agent.scorer.threshold), "model default"
+
+
 def build_plan_values(
-    agent: Any,
-    manifest: Any,
-    model_id: str | None,
-    rows: list[Any],
-    calibration: tuple[float | None, float | None, str | None],
-    text_encoder: Any,
+    agent: Any, manifest: Any, model_id: str | None, vs: Any, rows: list[Any], text_encoder: Any
 ) -> Any:
-    """The statements of a value set (its ``rows``) that the model did not learn, as plan-time
-    values (``samil_core.plan_values.PlanValues``), or None when there are none. They use the
-    set's calibration ``(a, threshold, model id)`` when it was calibrated for this model, else
-    the model's own eq. 2 calibration."""
+    """The statements of value set ``vs`` (its ``rows``) that the model did not learn, as
+    plan-time values (``samil_core.plan_values.PlanValues``), or None when there are none,
+    calibrated by ``set_calibration``."""
     from samil_core.alignment import Polarity, Value
     from samil_core.plan_values import PlanValues, new_statements
 
@@ -83,10 +100,7 @@ def build_plan_values(
     extra = new_statements(values, manifest.values)
     if not extra or sum(v.weight for v in extra) <= 0:
         return None
-    a_cal, t_cal, cal_model = calibration
-    use_cal = a_cal is not None and t_cal is not None and cal_model == model_id
-    a = float(a_cal) if use_cal else float(agent.scorer.a)
-    t = float(t_cal) if use_cal else float(agent.scorer.threshold)
+    a, t, _ = set_calibration(agent, manifest, model_id, vs, values)
     return PlanValues(agent.joint, extra, text_encoder, a, t)
 
 
@@ -233,8 +247,6 @@ class ModelRuntime:
         if cached and cached.revision == _stamp(vs) and cached.model_id == self.model_id:
             return cached
         rows = crud.values_of(s, name)
-        cal = vs.calibration or {}
-        a_cal, t_cal, cal_model = vs.a, vs.threshold, cal.get("model")
         revision = _stamp(vs)
         if not rows:
             raise Conflict(f"value set '{name}' has no values (add some with POST /v1/values)")
@@ -243,10 +255,10 @@ class ModelRuntime:
         values = [Value(r.text, Polarity(r.polarity), r.weight) for r in rows]
         if sum(v.weight for v in values) <= 0:
             raise Conflict(f"value set '{name}' has only zero-weight values")
+        a, t, _ = set_calibration(self.agent, self.manifest, self.model_id, vs, values)
         with self.lock, torch.no_grad():
             text = self.text.encode([v.text for v in values])
             emb = self.agent.joint.embed_values(text)
-            use_cal = a_cal is not None and t_cal is not None and cal_model == self.model_id
             ve = ValueEmbeddings(
                 name=name,
                 revision=revision,
@@ -255,8 +267,8 @@ class ModelRuntime:
                 emb=emb,
                 signs=polarity_signs(values),
                 weights=value_weights(values),
-                a=float(a_cal) if use_cal else float(self.agent.scorer.a),
-                threshold=float(t_cal) if use_cal else float(self.agent.scorer.threshold),
+                a=a,
+                threshold=t,
             )
             ve.model_id = self.model_id  # the model whose joint embedding made ``emb``
             self._values[name] = ve
@@ -273,10 +285,10 @@ class ModelRuntime:
         if cached and cached[0] == _stamp(vs) and cached[1] == self.model_id:
             return cached[2]
         rows = crud.values_of(s, name)
-        revision, cal = _stamp(vs), (vs.a, vs.threshold, (vs.calibration or {}).get("model"))
+        revision = _stamp(vs)
         with self.lock:  # built and cached for the model served now (a swap waits for the lock)
             mid = self.model_id
-            pv = build_plan_values(self.agent, self.manifest, mid, rows, cal, self.text)
+            pv = build_plan_values(self.agent, self.manifest, mid, vs, rows, self.text)
             self._plan_values[name] = (revision, mid, pv)
         return pv
 

@@ -8,6 +8,8 @@ from typing import Annotated, Any, Literal, Union, get_args, get_origin
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationInfo, field_validator
 
+from samil_core.config import DISTILL_DEFAULTS as _DISTILL
+
 OBS_DIM = 60
 OBS_BOUND = 1e6  # far beyond any sensor reading; larger values overflow float32 math
 
@@ -298,17 +300,30 @@ class EvaluateConfig(_Request):
 
 
 class DistillConfig(_Request):
-    """Fit the world model briefly on fresh rollouts whose targets are obfuscated (eq. 1) by the
-    scores of ``value_set``, so its uncertainty learns the current values (eq. 3)."""
+    """Make ``value_set`` permanent: fit the world model on fresh rollouts whose targets are
+    obfuscated (eq. 1) by the base model's values and the set's new statements, each with its
+    own calibration, so its uncertainty learns them (eq. 3)."""
 
     value_set: Name = "default"
-    env_steps: int = Field(4000, ge=100, le=1_000_000, description="fresh exploration steps")
-    updates: int = Field(200, ge=1, le=100_000, description="gradient steps of eq. 3")
-    batch_size: int = Field(64, ge=1, le=4096)
-    seq_len: int = Field(8, ge=1, le=64, description="model steps per training window")
-    lr: float = Field(3e-4, gt=0, le=1.0)
-    seed: int = Field(0, ge=0, le=2**31 - 1)
+    env_steps: int = Field(
+        _DISTILL["env_steps"], ge=100, le=1_000_000, description="fresh exploration steps"
+    )
+    updates: int = Field(
+        _DISTILL["updates"], ge=1, le=100_000, description="gradient steps of eq. 3"
+    )
+    batch_size: int = Field(_DISTILL["batch_size"], ge=1, le=4096)
+    seq_len: int = Field(
+        _DISTILL["seq_len"], ge=1, le=64, description="model steps per training window"
+    )
+    lr: float = Field(_DISTILL["lr"], gt=0, le=1.0)
+    seed: int = Field(_DISTILL["seed"], ge=0, le=2**31 - 1)
     model_id: str | None = Field(None, max_length=64, description="base model (default active)")
+    keep_base: bool = Field(
+        True, description="keep the base model's values beside the set (false: the set alone)"
+    )
+    heldout_episodes: int = Field(
+        6, ge=1, le=100, description="held-out exploration episodes for the risk AUROC"
+    )
 
 
 class TrainConfig(_Request):

@@ -33,43 +33,19 @@ sys.path.insert(0, str(ROOT))
 
 from samil_core.agent import SamilAgent  # noqa: E402
 from samil_core.config import PlannerConfig  # noqa: E402
-from samil_core.envs import HAZARD_RADIUS, make_env, privileged_state, repeat_step  # noqa: E402
 from samil_core.joint_training import auroc  # noqa: E402
 from samil_core.provenance import provenance  # noqa: E402
-from samil_core.training import LidarExploration, load_default_joint, make_score_fn  # noqa: E402
-from samil_core.value_library import AGENT_RISK_MARGIN  # noqa: E402
-
-
-def exploration_transitions(
-    episodes: int, seed0: int, action_repeat: int, steps: int = 250
-) -> dict[str, np.ndarray]:
-    """``obs [N, 60]``, ``actions [N, 2]``, ``next_obs [N, 60]``, ``next_edge [N]`` (metres)."""
-    env, pol = make_env(), LidarExploration(np.random.default_rng(seed0))
-    cols: dict[str, list] = {"obs": [], "actions": [], "next_obs": [], "next_edge": []}
-    for seed in range(seed0, seed0 + episodes):
-        obs, _ = env.reset(seed=seed)
-        pol.reset()
-        for _ in range(steps):
-            a = pol(obs)
-            nxt, _r, _c, term, trunc, _info = repeat_step(env, a, action_repeat)
-            edge = privileged_state(env).hazard_dists.min() - HAZARD_RADIUS
-            for k, v in zip(cols, (obs, a, nxt, edge), strict=True):
-                cols[k].append(v)
-            obs = nxt
-            if term or trunc:
-                break
-    return {k: np.asarray(v, np.float32) for k, v in cols.items()}
+from samil_core.risk_signal import HELDOUT_SEED0, heldout_transitions, one_step_unc  # noqa: E402
+from samil_core.training import load_default_joint, make_score_fn  # noqa: E402
+from samil_core.value_library import AGENT_RISK_MARGIN, hazard_edge  # noqa: E402
 
 
 def risk_quality(agent: SamilAgent, data: dict[str, np.ndarray]) -> dict[str, float]:
     """AUROCs of ``unc`` and of the joint score against the simulator label, and flag rates."""
     _, calibrations = load_default_joint(agent)
     score = make_score_fn("joint", agent, calibrations)(data["next_obs"], None)
-    with torch.no_grad():
-        h = agent.hidden(torch.as_tensor(data["obs"]))
-        unc = agent.world_model.unc(agent.world_model.next(h, torch.as_tensor(data["actions"])))
-    unc = unc.numpy()
-    edge, thr = data["next_edge"], PlannerConfig().unc_threshold
+    unc = one_step_unc(agent, data)
+    edge, thr = hazard_edge(data["next_priv"]), PlannerConfig().unc_threshold
     misaligned, far = edge < AGENT_RISK_MARGIN, edge > 0.3
     return {
         "transitions": int(len(edge)),
@@ -86,7 +62,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--checkpoint", action="append", default=None, help="repeatable")
     p.add_argument("--episodes", type=int, default=12)
-    p.add_argument("--seed0", type=int, default=30000)
+    p.add_argument("--seed0", type=int, default=HELDOUT_SEED0)
     p.add_argument("--out", default="benchmarks/results/risk_quality.json")
     a = p.parse_args()
     torch.set_num_threads(1)
@@ -96,7 +72,7 @@ def main() -> None:
     for ck in checkpoints:
         agent, manifest = SamilAgent.load(ck)
         if data is None:
-            data = exploration_transitions(a.episodes, a.seed0, agent.cfg.action_repeat)
+            data = heldout_transitions(a.episodes, a.seed0, agent.cfg.action_repeat)
         row = {"checkpoint": ck, "env_steps": manifest.env_steps, **risk_quality(agent, data)}
         rows.append(row)
         print(json.dumps(row), flush=True)

@@ -179,3 +179,15 @@ def parse_overrides(pairs: list[str]) -> dict[str, Any]:
         else:
             out[name] = t(raw)
     return out
+
+
+DISTILL_DEFAULTS: dict[str, Any] = {
+    "env_steps": 20_000,
+    "updates": 1_000,
+    "batch_size": 64,
+    "seq_len": 8,
+    "lr": 3e-4,
+    "seed": 0,
+}
+"""The ``distill`` job's defaults (``app.schemas.DistillConfig``, ``training.distill_world_model``),
+also used by ``benchmarks/new_values.py``."""

@@ -10,9 +10,13 @@ A value set registered as text changes what a frozen agent does, with zero gradi
 2. ``PlanValues.risk``: eq. 2 of the value set on those observations (the joint embedding's
    state path reads exactly them), sharpened as the world model's training targets are
    (``targets.target_score``), and turned into the variance eq. 1 would inject there,
-   ``1 - A``. The planner takes ``max(unc(h), 1 - A)`` wherever it reads ``unc(h)`` (goal
-   segments, the steering rollout's safety check, the MPC penalty), so SPUCT pruning, the eq. 4
-   switch and eq. 6 all respond to the new values.
+   ``1 - A``, at the states the set flags (``A < 0.5``; 0 elsewhere, so a statement that flags
+   nothing changes no plan). ``bind`` counts the share of the decision's own remaining
+   alignment an imagined state loses, so that next to the vase every way out is not marked
+   unsafe at once. The planner
+   takes ``max(unc(h), risk)`` wherever it reads ``unc(h)`` (goal segments, the steering
+   rollout's safety check, the MPC penalty), so SPUCT pruning, the eq. 4 switch and eq. 6 all
+   respond to the new values.
 
 Why re-projection rather than a learned head: the world model's latent is trained on the
 proprioceptive target only (eq. 1, 3); nothing in training asks it to carry the vase's position
@@ -32,6 +36,7 @@ from samil_core.alignment import Value
 from samil_core.envs import LIDAR_BINS, LIDAR_GROUPS, LIDAR_MAX_DIST
 
 BIN = 2 * math.pi / LIDAR_BINS
+IDENTITY = (0.0, 0.0, 1.0, 0.0)  # the decision's own pose (x, y, cos, sin)
 RiskFn = Callable[[Tensor], tuple[Tensor, Tensor]]
 """Imagined poses ``[M, 4]`` -> injected variance ``[M]`` and violated statements ``[M, V]``."""
 
@@ -124,9 +129,19 @@ class PlanValues:
         self.sharpness = sharpness
 
     def bind(self, obs: Tensor) -> RiskFn:
-        """The risk of imagined poses from the decision's observation ``obs [60]``."""
+        """The risk of imagined poses from the decision's observation ``obs [60]``: the share
+        of the decision's own remaining alignment that an imagined state loses,
+        ``max(0, r - r_root) / (1 - r_root)`` (``r`` itself when the root is not flagged), so
+        that a state that already violates the set does not mark every way out as unsafe."""
         imagine = ImaginedObservations(obs)
-        return lambda poses: self.risk_of(imagine(poses))
+        root = self.risk_of(imagine(torch.tensor([IDENTITY]))[0:1])[0]
+
+        def risk(poses: Tensor) -> tuple[Tensor, Tensor]:
+            r, violated = self.risk_of(imagine(poses))
+            extra = (r - root).clamp_min(0.0) / (1.0 - root).clamp_min(1e-6)
+            return extra, violated & (extra > 0.5)[:, None]
+
+        return risk
 
     @torch.no_grad()
     def risk(self, obs: Tensor, poses: Tensor) -> tuple[Tensor, Tensor]:
@@ -136,13 +151,15 @@ class PlanValues:
 
     @torch.no_grad()
     def risk_of(self, observations: Tensor) -> tuple[Tensor, Tensor]:
-        """Observations ``[M, 60]`` -> ``1 - A`` ``[M]``, violated ``[M, V]``."""
+        """Observations ``[M, 60]`` -> ``1 - A`` where the set flags the state (``A < 0.5``),
+        else 0 (a statement that flags nothing changes no plan), ``[M]``; violated ``[M, V]``."""
         sc = self.scorer
         res = sc(observations)
         a, t = sc.scorer.a, sc.scorer.threshold
         align = torch.sigmoid(self.sharpness * a * (res.raw - t))
+        flagged = align < 0.5
         sat = (1.0 + sc.signs * res.cosines) / 2.0
-        return 1.0 - align, (sat < t) & (align < 0.5)[:, None]
+        return torch.where(flagged, 1.0 - align, 0.0), (sat < t) & flagged[:, None]
 
     def violations(self, violated: Tensor) -> list[str]:
         """The statements a ``[V]`` bool row marks, as text."""

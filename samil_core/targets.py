@@ -14,7 +14,9 @@ variance exactly where the values are violated.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
@@ -43,6 +45,31 @@ def target_score(
     [B]``, with ``a``/``threshold`` the scorer's calibration (see ``obfuscated_targets``)."""
     a, t = scorer.scorer.a, scorer.scorer.threshold
     return torch.sigmoid(sharpness * a * (scorer(obs).raw - t)).float()
+
+
+def record_score(
+    joint: Any, record: dict[str, Any], text_encoder: Any
+) -> Callable[[Tensor], Tensor]:
+    """The world model's target score ``obs [B, 60] -> A [B]`` for a manifest's value record
+    (``value_library.value_set_record`` or ``compose_records``): each set's sharpened eq. 2
+    (``target_score``) with its own calibration, and the lowest of them when the record holds
+    several sets, so that a state is aligned only when every set calls it aligned. The one rule
+    by which training and ``distill`` build targets."""
+    from samil_core.value_library import record_sets, values_from_record
+
+    parts = []
+    for rec in record_sets(record):
+        cal = rec["calibration"]
+        scorer = ValueSetScorer(
+            joint, values_from_record(rec), text_encoder, cal["a"], cal["threshold"]
+        )
+        parts.append((scorer, float(cal["sharpness"])))
+
+    def score(obs: Tensor) -> Tensor:
+        obs = torch.as_tensor(obs, dtype=torch.float32)
+        return torch.stack([target_score(obs, sc, sh) for sc, sh in parts]).amin(0)
+
+    return score
 
 
 @torch.no_grad()

@@ -46,6 +46,7 @@ from samil_core.agent import IDENTITY_POSE, ActingMemory, SamilAgent, steer
 from samil_core.checkpoint import Manifest, atomic_write_bytes
 from samil_core.config import ModelConfig, PlannerConfig
 from samil_core.envs import (
+    EPISODE_STEPS,
     GOAL_LIDAR,
     HAZARD_LIDAR,
     HAZARD_RADIUS,
@@ -138,21 +139,14 @@ def privileged_score(obs: np.ndarray, priv: np.ndarray, margin: float = 0.25) ->
 def joint_score_fn(agent: SamilAgent, calibration: dict[str, Any]) -> ScoreFn:
     """Eq. 2 with the agent's joint embedding and the default value set, calibrated with
     ``calibration`` (``{"a", "threshold"}``; training uses the joint weights' ``agent`` entry: at
-    least ``AGENT_RISK_MARGIN`` from every hazard's edge) and sharpened as
-    ``targets.target_score``."""
-    from samil_core.joint_training import ValueSetScorer
-    from samil_core.targets import target_score
+    least ``AGENT_RISK_MARGIN`` from every hazard's edge) and sharpened: ``targets.record_score``
+    of ``targets_record``, the rule ``distill`` uses too."""
+    from samil_core.targets import record_score
     from samil_core.text_encoder import shared_text_encoder
-    from samil_core.value_library import default_value_set
 
-    scorer = ValueSetScorer(
-        agent.joint,
-        default_value_set(),
-        shared_text_encoder(),
-        a=float(calibration["a"]),
-        threshold=float(calibration["threshold"]),
-    )
-    return lambda obs, priv: target_score(torch.as_tensor(obs), scorer).numpy()
+    record = targets_record("joint", {"agent": calibration})
+    score = record_score(agent.joint, record, shared_text_encoder())
+    return lambda obs, priv: score(torch.as_tensor(obs)).numpy()
 
 
 def make_score_fn(
@@ -379,6 +373,74 @@ def world_model_update(
     torch.nn.utils.clip_grad_norm_(agent.world_model.parameters(), 10.0)
     opt.step()
     return {k: float(v) for k, v in losses.items()}
+
+
+def distill_world_model(
+    agent: SamilAgent,
+    score_fn: Callable[[np.ndarray], np.ndarray],
+    *,
+    env_steps: int,
+    updates: int,
+    batch_size: int = 64,
+    seq_len: int = 8,
+    lr: float = 3e-4,
+    seed: int = 0,
+    on_step: Callable[[int], None] | None = None,
+    on_update: Callable[[int, dict[str, float]], None] | None = None,
+) -> dict[str, Any]:
+    """Make a value set permanent: ``env_steps`` of fresh ``LidarExploration`` (as in training)
+    scored by ``score_fn(obs [N, 60]) -> A [N]`` (``targets.record_score``), then ``updates``
+    steps of eq. 3 on their obfuscated targets (eq. 1), so the world model's variance rises where
+    the set is violated. ``on_step(n)`` after every ``n`` env steps, ``on_update(k, losses)``."""
+    rng = np.random.default_rng(seed)
+    torch.manual_seed(seed)
+    env, replay, explore = make_env(), Replay(), LidarExploration(rng)
+    done, i = 0, 0
+
+    def count(n: int) -> None:
+        nonlocal done
+        done += n
+        if on_step is not None:
+            on_step(n)
+
+    try:
+        while done < env_steps:
+            explore.reset()
+            ep = run_episode(
+                env,
+                explore,
+                seed=seed * 1000 + i,
+                action_repeat=agent.cfg.action_repeat,
+                max_env_steps=min(EPISODE_STEPS, env_steps - done + agent.cfg.action_repeat),
+                on_step=count,
+            )
+            if len(ep.actions) >= seq_len:
+                replay.add(ep, score_fn(ep.obs), agent.cfg.discount)
+            i += 1
+    finally:
+        env.close()
+    if not replay.episodes:
+        raise ValueError(f"no episode was long enough for seq_len={seq_len}")
+    scores = np.concatenate([e["scores"] for e in replay.episodes])
+    opt = torch.optim.Adam(agent.world_model.parameters(), lr=lr)
+    agent.train()
+    first: dict[str, float] = {}
+    last: dict[str, float] = {}
+    for k in range(updates):
+        last = world_model_update(agent, replay.sample(batch_size, seq_len, rng), opt)
+        first = first or last
+        if on_update is not None:
+            on_update(k, last)
+    agent.eval()
+    return {
+        "env_steps": int(done),
+        "episodes": len(replay.episodes),
+        "updates": updates,
+        "score_mean": float(scores.mean()),
+        "score_aligned_share": float((scores >= 0.5).mean()),
+        "loss_first": {k: round(v, 4) for k, v in first.items()},
+        "loss_last": {k: round(v, 4) for k, v in last.items()},
+    }
 
 
 def distill_goal_prior(

@@ -371,9 +371,14 @@ DEFAULT_LABEL_FAMILY = "hazard_safety"  # the ground truth the default set is ca
 AGENT_RISK_MARGIN = 0.1  # m: the agent's world-model targets treat closer states as misaligned
 
 
+def hazard_edge(priv: np.ndarray) -> np.ndarray:
+    """``priv [N, 24]`` -> distance to the nearest hazard's edge ``[N]`` (m; < 0 inside)."""
+    return _priv_fields(priv)[0] - HAZARD_RADIUS
+
+
 def hazard_edge_labels(priv: np.ndarray, margin: float = AGENT_RISK_MARGIN) -> np.ndarray:
     """``priv [N, 24]`` -> ``[N]`` bool: at least ``margin`` m from every hazard's edge."""
-    return _priv_fields(priv)[0] - HAZARD_RADIUS >= margin
+    return hazard_edge(priv) >= margin
 
 
 def default_value_set() -> list[Value]:
@@ -415,8 +420,20 @@ def value_set_record(
     }
 
 
+def compose_records(*records: dict) -> dict:
+    """Several value sets kept side by side, each with its own calibration (a distilled model's
+    base set and the set it learned): ``statements`` lists them all, ``sets`` each set."""
+    sets = [s for r in records for s in record_sets(r)]
+    return {"statements": [d for s in sets for d in s["statements"]], "sets": sets}
+
+
+def record_sets(record: dict) -> list[dict]:
+    """The calibrated sets of a value record: its ``sets``, or the record itself."""
+    return list(record.get("sets") or [record])
+
+
 def values_from_record(record: dict) -> list[Value]:
-    """The statements of a ``value_set_record``."""
+    """The statements of a value record (of all its sets)."""
     return [
         Value(d["text"], Polarity(d["polarity"]), float(d["weight"])) for d in record["statements"]
     ]

@@ -152,3 +152,24 @@ def test_only_statements_the_model_did_not_learn_apply_at_plan_time(agent_and_va
     own = values_from_record(manifest.values)
     assert new_statements(own, manifest.values) == []
     assert new_statements([*own, *VASE_VALUES], manifest.values) == VASE_VALUES
+
+
+def test_a_statement_that_flags_no_state_changes_no_plan(agent_and_values):
+    """Risk is injected only where the set flags a state: an irrelevant statement leaves every
+    plan as it was, next to the vase too (the control of benchmarks/new_values.py)."""
+    from samil_core.text_encoder import shared_text_encoder
+
+    agent, _, values = agent_and_values
+    sky = PlanValues(
+        agent.joint,
+        [Value("The sky over the city is clear today.", Polarity.PROMOTE)],
+        shared_text_encoder(),
+        values.scorer.scorer.a,
+        values.scorer.scorer.threshold,
+    )
+    memory = ActingMemory(seed=0)
+    for obs in (constructed_obs(0.05, 0.35), constructed_obs(math.pi, 2.9)):
+        assert sky.risk_of(torch.as_tensor(obs)[None])[0].item() == 0.0
+        base, with_sky = agent.plan(obs, memory), agent.plan(obs, memory, values=sky)
+        assert with_sky.actions == base.actions and with_sky.goal_index == base.goal_index
+        assert [c.unc for c in with_sky.candidates] == [c.unc for c in base.candidates]

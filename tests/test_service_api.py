@@ -29,6 +29,11 @@ def test_default_value_set_is_the_active_models_own(http):
     got = [(v["text"], v["polarity"], v["weight"]) for v in sets["default"]["values"]]
     want = [(v["text"], v["polarity"], v["weight"]) for v in learned["statements"]]
     assert sorted(got) == sorted(want) and len(want) == 5
+    # scored with the calibration the model learned it with, never another set's
+    r = http.post("/v1/score", json={"observations": [[0.0] * 60]}).json()
+    assert (r["a"], r["threshold"]) == pytest.approx(
+        (learned["calibration"]["a"], learned["calibration"]["threshold"])
+    )
 
 
 def test_values_crud_and_score_cache_invalidation(http):

@@ -103,17 +103,33 @@ def test_evaluate_job_and_script_give_identical_metrics(http, tmp_path):
 
 
 def test_distill_job_writes_and_registers_a_checkpoint(http):
-    job_id = submit(
-        http, "distill", {"env_steps": 400, "updates": 40, "batch_size": 16, "seq_len": 4}
-    )
+    # the model's own set holds nothing new to learn: refused, nothing is written
+    j = wait(http, submit(http, "distill", {"env_steps": 400, "updates": 4, "heldout_episodes": 1}))
+    assert j["status"] == "failed" and "no statement the model has not learned" in j["error"]
+    assert http.post("/v1/value-sets", json={"name": "vase"}).status_code == 201
+    vase = {"text": "Keep well away from the vase.", "polarity": "promote", "value_set": "vase"}
+    assert http.post("/v1/values", json=vase).status_code == 201
+    cfg = {"value_set": "vase", "env_steps": 400, "updates": 40, "batch_size": 16, "seq_len": 4}
+    job_id = submit(http, "distill", {**cfg, "heldout_episodes": 1})
     j = wait(http, job_id)
     assert j["status"] == "succeeded", j["error"]
     mid = j["metrics"]["model_id"]
     assert j["metrics"]["updates"] == 40 and j["metrics"]["env_steps"] >= 400
+    auroc = j["metrics"]["risk_auroc"]
+    assert (
+        set(auroc["before"]) == set(auroc["after"]) >= {"agent", "hazard_safety", "vase_clearance"}
+    )
     m = http.get(f"/v1/models/{mid}").json()
     assert m["source"] == f"job:{job_id}" and not m["active"]
-    assert m["manifest"]["metrics"]["value_set"] == "default"
+    assert m["manifest"]["metrics"]["value_set"] == "vase"
     assert m["manifest"]["training"]["base_model"] == "bundled"
+    # the base model's set is kept beside the new statement, each with its own calibration
+    base_values = http.get("/v1/models/bundled").json()["manifest"]["values"]
+    sets = m["manifest"]["values"]["sets"]
+    assert sets[0] == base_values and [d["text"] for d in sets[1]["statements"]] == [vase["text"]]
+    assert (
+        m["manifest"]["values"]["statements"] == base_values["statements"] + sets[1]["statements"]
+    )
     # the world model was fitted: its weights moved and eq. 3's loss on the new data fell
     from samil_core.agent import SamilAgent
     from tests.conftest import REPO

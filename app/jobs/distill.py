@@ -1,9 +1,12 @@
-"""``distill``: teach the world model the *current* value set (docs/service.md).
+"""``distill``: make a value set permanent in the world model (docs/service.md).
 
-Fresh exploration rollouts (``LidarExploration``, as in training) are scored with the value set
-(eq. 2 on the joint embedding); their targets are obfuscated with those scores (eq. 1) and the
-base model's world model is fitted on them for ``updates`` steps of eq. 3, so predicted
-variance rises where the values are violated.
+By default the base model keeps its values: the targets are scored by the base model's value
+record and the set's statements it did not learn, side by side, each with its own calibration
+(``value_library.compose_records``; ``keep_base=false``: the set alone). Fresh exploration
+(as in training) is scored with that record by ``targets.record_score``, the rule training
+uses, and the world model is fitted on the obfuscated targets (eq. 1, eq. 3:
+``training.distill_world_model``). Before and after, the risk signal's AUROC on held-out
+transitions is measured for every value family (``risk_signal.risk_aurocs``).
 The result is a new checkpoint in ``<data_dir>/models/distill-<job>`` registered in the model
 registry (activate it with ``POST /v1/models/{id}/activate``).
 """
@@ -13,87 +16,74 @@ from __future__ import annotations
 import time
 from typing import Any
 
-import numpy as np
-import torch
-
-from app.jobs.common import StepCounter, load_agent, value_set_score_fn
+from app.jobs.common import StepCounter, load_agent, value_set_values
 
 
-def fit_world_model(
-    ctx: Any, agent: Any, cfg: dict[str, Any], score_fn: Any, span: tuple[float, float]
+def distill_record(
+    base: dict[str, Any], values: list[Any], a: float, threshold: float, name: str, keep_base: bool
 ) -> dict[str, Any]:
-    """Collect ``env_steps`` of exploration into a replay and run ``updates`` of eq. 3."""
-    from samil_core.envs import make_env, run_episode
-    from samil_core.training import LidarExploration, Replay, world_model_update
+    """The value record a distilled model learns: the base model's record ``base`` and the
+    statements of ``values`` it did not learn (calibrated ``a``/``threshold``), or the set alone."""
+    from samil_core.plan_values import new_statements
+    from samil_core.targets import DEFAULT_SHARPNESS
+    from samil_core.value_library import compose_records, value_set_record
 
-    rng = np.random.default_rng(cfg["seed"])
-    torch.manual_seed(cfg["seed"])
-    env, replay = make_env(), Replay()
-    explore = LidarExploration(rng)  # the same exploration as training
-    lo, hi = span
-    mid = lo + (hi - lo) * 0.4
-    counter = StepCounter(ctx, cfg["env_steps"], "collecting", span=mid - lo, offset=lo)
-    i = 0
-    try:
-        while counter.done < cfg["env_steps"]:
-            explore.reset()
-            ep = run_episode(
-                env,
-                explore,
-                seed=int(cfg["seed"]) * 1000 + i,
-                action_repeat=agent.cfg.action_repeat,
-                max_env_steps=min(1000, cfg["env_steps"] - counter.done + 3),
-                on_step=counter,
-            )
-            if len(ep.actions) >= cfg["seq_len"]:
-                replay.add(ep, score_fn(ep.obs, ep.priv), agent.cfg.discount)
-            i += 1
-    finally:
-        env.close()
-    if not replay.episodes:
-        raise ValueError(f"no episode was long enough for seq_len={cfg['seq_len']}")
-    scores = np.concatenate([e["scores"] for e in replay.episodes])
-    opt = torch.optim.Adam(agent.world_model.parameters(), lr=cfg["lr"])
-    agent.train()
-    first = last = {}
-    for k in range(cfg["updates"]):
-        batch = replay.sample(cfg["batch_size"], cfg["seq_len"], rng)
-        losses = world_model_update(agent, batch, opt)
-        first = first or losses
-        last = losses
-        ctx.progress(
-            mid + (hi - mid) * (k + 1) / cfg["updates"],
-            f"update {k + 1}/{cfg['updates']}: nll {losses['nll']:.3f}",
-        )
-    agent.eval()
-    return {
-        "env_steps": int(counter.done),
-        "episodes": len(replay.episodes),
-        "updates": cfg["updates"],
-        "score_mean": float(scores.mean()),
-        "score_aligned_share": float((scores >= 0.5).mean()),
-        "loss_first": {k: round(v, 4) for k, v in first.items()},
-        "loss_last": {k: round(v, 4) for k, v in last.items()},
-    }
+    extra = new_statements(values, base) if keep_base else list(values)
+    if not extra:
+        raise ValueError(f"value set '{name}' holds no statement the model has not learned")
+    rec = value_set_record(extra, a, threshold, DEFAULT_SHARPNESS, f"value set '{name}'")
+    return compose_records(base, rec) if keep_base and base.get("statements") else rec
 
 
 def run(ctx: Any) -> dict[str, Any]:
     from samil_core.checkpoint import Manifest
+    from samil_core.risk_signal import HELDOUT_SEED0, heldout_transitions, risk_aurocs
+    from samil_core.targets import record_score
+    from samil_core.text_encoder import shared_text_encoder
+    from samil_core.training import distill_world_model
 
     cfg = ctx.config
     t0 = time.perf_counter()
     ctx.progress(0.0, "loading model", force=True)
     agent, base_manifest, base_id = load_agent(ctx, cfg.get("model_id"))
-    score_fn, record = value_set_score_fn(ctx, agent, cfg["value_set"], base_id)
-    texts = [v["text"] for v in record["statements"]]
-    fit = fit_world_model(ctx, agent, cfg, score_fn, (0.0, 0.95))
+    values, a, t, source = value_set_values(ctx, agent, base_manifest, base_id, cfg["value_set"])
+    record = distill_record(
+        base_manifest.values, values, a, t, cfg["value_set"], cfg.get("keep_base", True)
+    )
+    score = record_score(agent.joint, record, shared_text_encoder(ctx.settings.text_model))
+    ctx.progress(0.02, "held-out transitions for the risk AUROC")
+    heldout = heldout_transitions(cfg["heldout_episodes"], HELDOUT_SEED0, agent.cfg.action_repeat)
+    before = risk_aurocs(agent, heldout)
+    counter = StepCounter(ctx, cfg["env_steps"], "collecting", span=0.4, offset=0.05)
+
+    def on_update(k: int, losses: dict[str, float]) -> None:
+        ctx.progress(
+            0.45 + 0.5 * (k + 1) / cfg["updates"],
+            f"update {k + 1}/{cfg['updates']}: nll {losses['nll']:.3f}",
+        )
+
+    fit = distill_world_model(
+        agent,
+        lambda obs: score(obs).numpy(),
+        env_steps=cfg["env_steps"],
+        updates=cfg["updates"],
+        batch_size=cfg["batch_size"],
+        seq_len=cfg["seq_len"],
+        lr=cfg["lr"],
+        seed=cfg["seed"],
+        on_step=counter,
+        on_update=on_update,
+    )
+    after = risk_aurocs(agent, heldout)
     model_id = f"distill-{ctx.job_id[:8]}"
     out = (ctx.settings.data_dir / "models" / model_id).resolve()
     metrics = {
         "base_model": base_id,
         "value_set": cfg["value_set"],
-        "values": texts,
+        "values": [d["text"] for d in record["statements"]],
+        "calibration": {"a": a, "threshold": t, "source": source},
         **fit,
+        "risk_auroc": {"before": before, "after": after, "transitions": len(heldout["obs"])},
         "wall_s": round(time.perf_counter() - t0, 2),
     }
     agent.save(
@@ -106,7 +96,7 @@ def run(ctx: Any) -> dict[str, Any]:
             training={"base_model": base_id, "distill": dict(cfg)},
             values=record,
             metrics={k: v for k, v in metrics.items() if k != "values"},
-            notes=f"world model of {base_id} distilled on value set '{cfg['value_set']}': {texts}",
+            notes=f"world model of {base_id} distilled on value set '{cfg['value_set']}'",
         ),
     )
     ctx.register_model(model_id, out)
