@@ -221,13 +221,22 @@ class SamilEpisodePolicy:
     """A SAMIL agent as an episode policy: a fresh ``ActingMemory(seed=episode seed)``, then one
     ``act`` per decision; counts the uncertainty-avoidance decisions from each plan."""
 
-    def __init__(self, agent: Any, planner: Any, mode: str, seed: int, values: Any = None) -> None:
+    def __init__(
+        self,
+        agent: Any,
+        planner: Any,
+        mode: str,
+        seed: int,
+        values: Any = None,
+        keep_plans: bool = False,
+    ) -> None:
         from samil_core.agent import ActingMemory
 
         self.agent, self.planner, self.mode, self.values = agent, planner, mode, values
         self.memory = ActingMemory(seed=int(seed))
         self.threshold = float(planner.unc_threshold)
         self.ua = [0, 0]
+        self.plans: list[Any] | None = [] if keep_plans else None  # every decision's Plan
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         action, plan, self.memory = self.agent.act(
@@ -236,6 +245,8 @@ class SamilEpisodePolicy:
         d, a = plan_avoidance([c.unc for c in plan.candidates], plan.goal_index, self.threshold)
         self.ua[0] += d
         self.ua[1] += a
+        if self.plans is not None:
+            self.plans.append(plan)
         return action
 
 
@@ -255,6 +266,7 @@ def evaluate(
     mode: str = "auto",
     progress: bool = False,
     on_step: Callable[[int], None] | None = None,
+    on_episode: Callable[[int, Episode, list[Any] | None], None] | None = None,
 ) -> dict[str, Any]:
     """Run ``episodes`` evaluation episodes and return the §4 metrics (see ``summarize``).
 
@@ -273,7 +285,10 @@ def evaluate(
     ``judge``: a SAMIL agent whose world model scores a policy's chosen action against
     ``judge_samples`` sampled alternatives (``WorldModelJudge``); without it a policy's
     uncertainty avoidance is ``None`` (n/a). ``seeds`` default to ``eval_seeds(episodes)``.
-    ``on_step(n)`` is called after every ``n`` env steps (progress, cancellation).
+    ``on_step(n)`` is called after every ``n`` env steps (progress, cancellation);
+    ``on_episode(seed, episode, plans)`` after every episode, with the ``envs.Episode`` (its
+    simulator state rows included) and, for a SAMIL agent, each decision's ``Plan`` (else
+    ``None``): what ``samil_core.replay`` records. Neither changes the metrics.
     """
     seeds = list(seeds) if seeds is not None else eval_seeds(episodes)
     own_env = env is None
@@ -300,7 +315,9 @@ def evaluate(
         for seed in it:
             counts = [0, 0]
             if samil:
-                policy = SamilEpisodePolicy(actor, planner, mode, seed, values)
+                policy = SamilEpisodePolicy(
+                    actor, planner, mode, seed, values, keep_plans=on_episode is not None
+                )
                 counts = policy.ua
             else:
                 if isinstance(actor, ResettablePolicy):
@@ -325,6 +342,8 @@ def evaluate(
             if wm_judge is not None:
                 counts = [wm_judge.decisions, wm_judge.avoided]
             records.append(EpisodeRecord.from_episode(ep, seed, (counts[0], counts[1])))
+            if on_episode is not None:
+                on_episode(seed, ep, policy.plans if samil else None)
     finally:
         if own_env:
             env.close()
