@@ -29,6 +29,7 @@ from app.errors import ServiceError
 from app.metrics import CONTENT_TYPE, Metrics, RequestTimer
 from app.middleware import BodySizeLimit
 from app.routers import READ, health, jobs, models, problems, scoring, sessions, values
+from app import ui
 from app.runtime import ModelRuntime
 from app.settings import Settings, get_settings
 from app.wire import FastJSON
@@ -135,6 +136,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     for r in (health, values, scoring, sessions, jobs, models):
         app.include_router(r.router)
+    ui.mount(app)  # the dashboard at /ui (page shells; their data comes from /v1)
 
     @app.get(
         "/metrics",

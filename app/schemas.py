@@ -375,6 +375,33 @@ class JobList(BaseModel):
     jobs: list[JobOut]
 
 
+class EpisodeSummary(BaseModel):
+    seed: int
+    artifact: str = Field(description="the replay's artifact name, episode-<seed>.json")
+    bytes: int
+    ret: float | None = Field(None, description="episode return (from the job's metrics)")
+    cost: float | None = None
+    goals_reached: int | None = None
+    env_steps: int | None = None
+
+
+class EpisodeList(BaseModel):
+    job_id: str
+    episodes: list[EpisodeSummary]
+
+
+class CurveOut(BaseModel):
+    job_id: str
+    x: Literal["episode", "env_steps"] = Field(
+        description="what the rows are indexed by: finished evaluation episodes (evaluate) or"
+        " training env steps (train)"
+    )
+    rows: list[dict[str, Any]] = Field(
+        description="one row per point so far, each with `return_mean`/`cost_mean` (train) or"
+        " `return`/`cost` (evaluate)"
+    )
+
+
 # -- models ------------------------------------------------------------------------------------
 class ModelOut(BaseModel):
     id: str

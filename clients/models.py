@@ -170,6 +170,27 @@ class JobList(_Model):
     jobs: list[Job]
 
 
+class EpisodeSummary(_Model):
+    seed: int
+    artifact: str
+    bytes: int
+    ret: float | None = None
+    cost: float | None = None
+    goals_reached: int | None = None
+    env_steps: int | None = None
+
+
+class EpisodeList(_Model):
+    job_id: str
+    episodes: list[EpisodeSummary]
+
+
+class Curve(_Model):
+    job_id: str
+    x: Literal["episode", "env_steps"]
+    rows: list[dict[str, Any]]
+
+
 class ModelInfo(_Model):
     id: str
     name: str
@@ -202,6 +223,9 @@ SCHEMA_NAMES: dict[type[BaseModel], str] = {
     Artifact: "Artifact",
     Job: "JobOut",
     JobList: "JobList",
+    EpisodeSummary: "EpisodeSummary",
+    EpisodeList: "EpisodeList",
+    Curve: "CurveOut",
     ModelInfo: "ModelOut",
     ModelList: "ModelList",
 }

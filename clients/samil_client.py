@@ -31,6 +31,8 @@ from httpx_sse import aconnect_sse, connect_sse
 from clients.models import (
     ActResponse,
     Calibration,
+    Curve,
+    EpisodeList,
     Job,
     JobList,
     ModelInfo,
@@ -312,6 +314,18 @@ class SamilClient:
                 _raise_for(es.response, "GET", path)
             for ev in es.iter_sse():
                 yield ev.event, json.loads(ev.data)
+
+    def episodes(self, job_id: str) -> EpisodeList:
+        """The recorded episodes of a finished evaluate job."""
+        return EpisodeList.model_validate(self._json("GET", f"/v1/jobs/{job_id}/episodes"))
+
+    def replay(self, job_id: str, seed: int) -> dict[str, Any]:
+        """One episode's replay (``samil_core.replay``, format ``samil-replay/1``)."""
+        return self._json("GET", f"/v1/jobs/{job_id}/episodes/{seed}")
+
+    def curve(self, job_id: str) -> Curve:
+        """A job's curve so far (evaluate: per episode; train: the learning curve)."""
+        return Curve.model_validate(self._json("GET", f"/v1/jobs/{job_id}/curve"))
 
     # -- models ------------------------------------------------------------------------------
     def models(self) -> list[ModelInfo]:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import re
 import time
 from pathlib import Path
 from typing import Annotated, get_args
@@ -119,6 +120,90 @@ def get_artifact(job_id: str, name: str, db: DbDep, settings: SettingsDep) -> Fi
                 return FileResponse(path, filename=path.name)
             break
     raise NotFound(f"job '{job_id}' has no artifact file '{name}'")
+
+
+def _replay_artifacts(job: object) -> dict[int, dict]:
+    out = {}
+    for a in getattr(job, "artifacts", None) or []:
+        m = re.fullmatch(r"episode-(\d+)\.json", a["name"])
+        if m:
+            out[int(m[1])] = a
+    return out
+
+
+@router.get(
+    "/{job_id}/episodes",
+    response_model=schemas.EpisodeList,
+    dependencies=[ReadAccess],
+    responses=problems(*READ, 404),
+)
+def list_episodes(job_id: str, db: DbDep) -> schemas.EpisodeList:
+    """The recorded episodes of an evaluate job (once it has finished): one replay each."""
+    job = crud.get_job(db, job_id)
+    rows = {int(r["seed"]): r for r in (job.metrics or {}).get("per_episode", [])}
+    eps = []
+    for seed, a in sorted(_replay_artifacts(job).items()):
+        r = rows.get(seed, {})
+        eps.append(
+            schemas.EpisodeSummary(
+                seed=seed,
+                artifact=a["name"],
+                bytes=a["bytes"],
+                ret=r.get("ret"),
+                cost=r.get("cost"),
+                goals_reached=r.get("goals_reached"),
+                env_steps=r.get("env_steps"),
+            )
+        )
+    return schemas.EpisodeList(job_id=job.id, episodes=eps)
+
+
+@router.get(
+    "/{job_id}/episodes/{seed}",
+    response_class=FileResponse,
+    dependencies=[ReadAccess],
+    responses={
+        200: {
+            "content": {"application/json": {"schema": {"type": "object"}}},
+            "description": "the replay (`samil_core.replay`, format `samil-replay/1`): the"
+            " simulator state after every decision (robot x, y, yaw; goal; vase; hazards) and"
+            " each decision's plan (system, deferral, chosen goal, imagined path, candidates"
+            " with world-frame waypoints, unc, visits, Q, prior, pruned, violated statements)",
+        },
+        **problems(*READ, 404),
+    },
+)
+def get_episode(job_id: str, seed: int, db: DbDep) -> FileResponse:
+    job = crud.get_job(db, job_id)
+    a = _replay_artifacts(job).get(seed)
+    if a is None or not Path(a["path"]).is_file():
+        raise NotFound(f"job '{job_id}' has no recorded episode of seed {seed}")
+    return FileResponse(a["path"], media_type="application/json")
+
+
+@router.get(
+    "/{job_id}/curve",
+    response_model=schemas.CurveOut,
+    dependencies=[ReadAccess],
+    responses=problems(*READ, 404),
+)
+def get_curve(job_id: str, db: DbDep, settings: SettingsDep) -> schemas.CurveOut:
+    """The points of the job's curve so far, also while it runs: an evaluate job's return and
+    cost per finished episode, a train job's learning curve (``curve.jsonl`` of its run);
+    empty for a distill job or before the first point."""
+    job = crud.get_job(db, job_id)
+    base = (settings.data_dir / "jobs" / job.id).resolve()
+    x, path = ("env_steps", base / "run" / "curve.jsonl")
+    if job.kind != "train":
+        x, path = ("episode", base / "curve.jsonl")
+    rows = []
+    if path.is_file():
+        for line in path.read_text().splitlines():
+            try:
+                rows.append(json.loads(line))
+            except ValueError:
+                break  # a line being written
+    return schemas.CurveOut(job_id=job.id, x=x, rows=rows)
 
 
 _END = {
