@@ -205,7 +205,11 @@ def test_dashboard_end_to_end(ui_service, api, page):
     page.select_option("#cal-rule", "vase")
     page.fill("#cal-dist", f"{statistics.median(dists):.3f}")
     page.click("#cal-form button[type=submit]")
-    page.wait_for_selector("#cal-result:has-text('accuracy')")
+    page.wait_for_function(
+        "document.querySelector('#cal-result').textContent"
+        " || document.querySelector('#status').dataset.kind === 'error'"
+    )
+    assert "accuracy" in page.inner_text("#cal-result"), page.inner_text("#status")
     vs = api.get("/v1/value-sets/vase-care").json()
     assert vs["calibration"]["examples"] == 31 and vs["a"] is not None
     assert not [s for s in api.get("/v1/value-sets").json() if s["name"].startswith("ui-")]
