@@ -120,7 +120,7 @@ def test_dashboard_end_to_end(ui_service, api, page):
     ready(page, f"{url}/ui/jobs")
     check_axe(page, "jobs")
     page.select_option("#job-kind", "evaluate")
-    page.fill("#job-config", '{"episodes": 1, "max_env_steps": 120, "seed": 10000}')
+    page.fill("#job-config", '{"episodes": 2, "max_env_steps": 120, "seed": 10000}')
     page.click("#job-form button[type=submit]")
     page.wait_for_url(re.compile(r"/ui/jobs/[0-9a-f-]+$"))
     job_a = page.url.rsplit("/", 1)[1]
@@ -130,9 +130,12 @@ def test_dashboard_end_to_end(ui_service, api, page):
     assert page.inner_text("#job-progress-text") == "100 %"
     seen = [int(x) for x in page.get_attribute("body", "data-progress-seen").split(",")]
     assert seen == sorted(seen) and seen[-1] == 100, seen  # live SSE events, in order
-    assert page.get_attribute("body", "data-curve-points") == "1"
-    assert page.locator("#curve-return circle.pt").count() == 1
-    assert page.locator("#job-episodes a", has_text="Replay seed 10000").count() == 1
+    assert page.get_attribute("body", "data-curve-points") == "2"  # one per episode
+    assert page.locator("#curve-return circle.pt").count() == 2
+    assert page.locator("#job-episodes a").all_inner_texts() == [
+        "Replay seed 10000",
+        "Replay seed 10001",
+    ]
     check_axe(page, "job")
     shot(page, "job")
 
@@ -147,7 +150,7 @@ def test_dashboard_end_to_end(ui_service, api, page):
     assert rec_b["statements"] == [text]
 
     # -- the replay, opened from the job page, stepped through with buttons and the keyboard
-    page.click("#job-episodes a")
+    page.click("#job-episodes a >> nth=0")
     page.wait_for_selector("body[data-ready='1']")
     page.select_option("#pick-b", f"{job_b}:10000")
     page.wait_for_selector("#pane-b[data-decisions='30']")
@@ -184,8 +187,16 @@ def test_dashboard_end_to_end(ui_service, api, page):
     sys_text = page.inner_text("#decision-a .sys")
     assert sys_text.startswith("System 2" if plan["system"] == "deliberate" else "System 1")
     check_axe(page, "episodes")
-    for _ in range(11):
-        page.click("#pane-a .next")
+    # photograph a decision with something to explain: System 2, pruning or a deferral
+    busy = [
+        t
+        for t, p in enumerate(rec_a["plans"])
+        if p["system"] == "deliberate" or p["defer"] or any(c[6] for c in p["cand"])
+    ]
+    page.focus("#scrub-a")
+    page.keyboard.press("Home")
+    for _ in range(busy[0] if busy else 12):
+        page.keyboard.press("ArrowRight")
     shot(page, "episodes")
 
     # -- the statement's live score preview on the recorded states, and a calibration

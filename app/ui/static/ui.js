@@ -323,9 +323,9 @@ async function jobsPage() {
 function drawChart(svg, rows, xKey, yKey, label, cls) {
   const title = svg.querySelector("title");
   svg.replaceChildren(title);
-  const W = 320, H = 180, L = 44, R = 10, T = 14, B = 30;
+  const W = 320, H = 180, L = 44, R = 10, T = 22, B = 30;
   const pts = rows.filter((r) => typeof r[yKey] === "number").map((r) => [r[xKey], r[yKey]]);
-  svg.append(s("text", { x: L, y: 11, class: "chart-label" }, label));
+  svg.append(s("text", { x: L + 4, y: 13, class: "chart-label" }, label));
   svg.append(s("line", { x1: L, y1: H - B, x2: W - R, y2: H - B, class: "axis" }), s("line", { x1: L, y1: T, x2: L, y2: H - B, class: "axis" }));
   if (!pts.length) { svg.append(s("text", { x: W / 2, y: H / 2, "text-anchor": "middle", class: "muted-text" }, "no points yet")); return 0; }
   const xs = pts.map((p) => p[0]), ys = pts.map((p) => p[1]);
