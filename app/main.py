@@ -21,6 +21,7 @@ from fastapi.responses import HTMLResponse, JSONResponse, Response
 from sqlalchemy import exc as sa_exc
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from app import ui
 from app.auth import Principal, keys_optional
 from app.bootstrap import prepare
 from app.contract import SchemaCache
@@ -29,7 +30,6 @@ from app.errors import ServiceError
 from app.metrics import CONTENT_TYPE, Metrics, RequestTimer
 from app.middleware import BodySizeLimit
 from app.routers import READ, health, jobs, models, problems, scoring, sessions, values
-from app import ui
 from app.runtime import ModelRuntime
 from app.settings import Settings, get_settings
 from app.wire import FastJSON

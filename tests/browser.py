@@ -11,9 +11,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
 CHROMIUM = Path(os.environ.get("SAMIL_CHROMIUM", "/usr/bin/chromium"))
-AXE = Path(
-    os.environ.get("SAMIL_AXE_JS", REPO / ".cache/npm/node_modules/axe-core/axe.min.js")
-)
+AXE = Path(os.environ.get("SAMIL_AXE_JS", REPO / ".cache/npm/node_modules/axe-core/axe.min.js"))
 SCREENSHOTS = REPO / "docs" / "screenshots"
 
 
