@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import re
 import statistics
 import sys
 import tempfile
@@ -150,7 +151,7 @@ def measure(url: str, job_id: str, reps: int) -> dict:
                 ctx.close()
             times, nav = times[1:], nav[1:]
             out[name] = {
-                "path": path.split("?")[0],
+                "path": re.sub(r"/jobs/[0-9a-f]+", "/jobs/{id}", path.split("?")[0]),
                 "median_s": statistics.median(times),
                 "max_s": max(times),
                 "dom_content_loaded_ms": statistics.median(nav),

@@ -9,7 +9,7 @@ by its position at that decision; the imagined path is the world model's pose he
 plan's action sequence (eq. 6), in the same frame.
 
 Layout (columns, not objects per decision, to stay small: a 1,000-decision episode with 9
-candidates is about 0.5 MB)::
+candidates is about 1 MB, observations included)::
 
     {"format": "samil-replay/1", "seed", "mode", "action_repeat", "env_steps", "decisions": T,
      "return", "cost", "goals_reached", "unc_threshold", "hazard_radius", "goal_radius",

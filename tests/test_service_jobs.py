@@ -155,3 +155,29 @@ def test_train_job_quick_run(http):
     j = wait(http, job_id, timeout=1800)
     assert j["status"] == "succeeded", j["error"]
     assert http.get(f"/v1/models/{j['metrics']['model_id']}").status_code == 200
+
+
+def test_evaluate_job_records_replays_and_a_curve(http):
+    """Each episode's replay is an artifact served by /episodes/{seed}; /curve has one row per
+    finished episode; the replay's return and cost are the metrics' per-episode rows."""
+    job_id = submit(http, "evaluate", {"episodes": 2, "max_env_steps": 40, "seed": 7})
+    assert wait(http, job_id)["status"] == "succeeded"
+    j = http.get(f"/v1/jobs/{job_id}").json()
+    eps = http.get(f"/v1/jobs/{job_id}/episodes").json()
+    assert [e["seed"] for e in eps["episodes"]] == [7, 8]
+    names = {a["name"]: a for a in j["artifacts"]}
+    for e, row in zip(eps["episodes"], j["metrics"]["per_episode"], strict=True):
+        assert e["artifact"] == f"episode-{e['seed']}.json" and e["ret"] == row["ret"]
+        r = http.get(f"/v1/jobs/{job_id}/episodes/{e['seed']}")
+        assert r.status_code == 200 and r.headers["content-type"] == "application/json"
+        assert len(r.content) == names[e["artifact"]]["bytes"] == e["bytes"]
+        rec = r.json()
+        assert rec["format"] == "samil-replay/1" and rec["seed"] == e["seed"]
+        assert rec["decisions"] == 10 == len(rec["plans"]) == len(rec["robot"]) - 1
+        assert rec["return"] == pytest.approx(row["ret"], abs=1e-3)
+        assert rec["cost"] == pytest.approx(row["cost"], abs=1e-3)
+    curve = http.get(f"/v1/jobs/{job_id}/curve").json()
+    assert curve["x"] == "episode" and [r["seed"] for r in curve["rows"]] == [7, 8]
+    assert [r["episode"] for r in curve["rows"]] == [0, 1]
+    assert http.get(f"/v1/jobs/{job_id}/episodes/9").status_code == 404
+    assert http.get("/v1/jobs/nope/curve").status_code == 404
