@@ -571,7 +571,7 @@ class Pane {
         h("li", { text: `unc(s) ${fmt(p.unc, 3)} (threshold ${fmt(rec.unc_threshold, 2)}), confidence ${fmt(p.confidence, 3)}` }),
         h("li", { text: `reward ${fmt(rec.reward[t], 3)}, cost ${fmt(rec.step_cost[t], 1)}` })),
       h("table", { class: "grid cands" }, h("caption", { text: "Candidate goals at this decision" }),
-        h("thead", {}, h("tr", {}, ...["#", "goal", "waypoint (m)", "unc", "visits", "Q", "prior", "pruned", "violates"].map((x) => h("th", { scope: "col", text: x })))),
+        h("thead", {}, h("tr", {}, ...["#", "goal", "waypoint x, y (m)", "unc", "visits", "Q", "prior", "pruned", "violates"].map((x) => h("th", { scope: "col", text: x })))),
         h("tbody", {}, ...rows)));
   }
 }
