@@ -56,16 +56,22 @@ def api(ui_service):
 
 
 @pytest.fixture(scope="module")
-def page(ui_service):
+def chromium():
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as p:
         b = browser.launch(p)
-        ctx = b.new_context(viewport={"width": 1280, "height": 900})
-        pg = ctx.new_page()
-        pg.set_default_timeout(30_000)
-        yield pg
+        yield b
         b.close()
+
+
+@pytest.fixture(scope="module")
+def page(ui_service, chromium):
+    ctx = chromium.new_context(viewport={"width": 1280, "height": 900})
+    pg = ctx.new_page()
+    pg.set_default_timeout(30_000)
+    yield pg
+    ctx.close()
 
 
 def check_axe(page, name: str) -> None:
@@ -131,6 +137,8 @@ def test_dashboard_end_to_end(ui_service, api, page):
     seen = [int(x) for x in page.get_attribute("body", "data-progress-seen").split(",")]
     assert seen == sorted(seen) and seen[-1] == 100, seen  # live SSE events, in order
     assert page.get_attribute("body", "data-curve-points") == "2"  # one per episode
+    live = page.get_attribute("body", "data-curve-seen") or ""
+    assert "1" in live.split(","), live  # the first episode's point, drawn while it ran
     assert page.locator("#curve-return circle.pt").count() == 2
     assert page.locator("#job-episodes a").all_inner_texts() == [
         "Replay seed 10000",
@@ -262,3 +270,14 @@ def test_pages_are_offline_and_under_the_api_auth(ui_service):
     assert httpx.get(ui_service.url + "/ui", follow_redirects=False).status_code == 307
     assert httpx.get(ui_service.url + "/ui/static/ui.js").status_code == 200
     assert httpx.get(ui_service.url + "/v1/jobs").status_code == 401
+
+
+def test_no_key_needed_on_loopback_in_auto_mode(service, chromium):
+    """In the default ``auto`` mode a loopback caller needs no key: the page shows the data."""
+    ctx = chromium.new_context()
+    page = ctx.new_page()
+    ready(page, f"{service.url}/ui/models")
+    assert page.locator("#models-table tr[data-id='bundled']").count() == 1
+    assert "bundled" in page.inner_text("#man-body")
+    assert page.get_attribute("#status", "data-kind") != "error"
+    ctx.close()

@@ -362,7 +362,8 @@ async function sseEvents(path, onEvent) {
 }
 async function jobPage() {
   const id = document.body.dataset.job;
-  let job = null, lastCurve = 0;
+  let job = null, inFlight = false;
+  const curveSeen = [];
   function show(j) {
     job = j;
     const pct = Math.round(j.progress * 100);
@@ -380,14 +381,16 @@ async function jobPage() {
     err.textContent = j.error || "";
   }
   async function curve(force) {
-    if (!force && Date.now() - lastCurve < 800) return;
-    lastCurve = Date.now();
-    const c = await api("GET", `/v1/jobs/${id}/curve`);
+    if (!force && inFlight) return; // one request at a time while the job runs
+    inFlight = true;
+    let c;
+    try { c = await api("GET", `/v1/jobs/${id}/curve`); } finally { inFlight = false; }
     const ret = c.x === "episode" ? "return" : "return_mean", cost = c.x === "episode" ? "cost" : "cost_mean";
     const n = drawChart($("#curve-return"), c.rows, c.x, ret, "Return", "ret");
     drawChart($("#curve-cost"), c.rows, c.x, cost, "Cost", "cost");
     $("#curve-note").textContent = n ? `${n} point${n > 1 ? "s" : ""} (${c.x === "episode" ? "per evaluation episode" : "learning curve, per evaluation"}).` : (job && job.kind === "distill" ? "A distill job has no curve." : "Points appear as they arrive.");
     document.body.dataset.curvePoints = String(n);
+    if (job && !TERMINAL.has(job.status)) { curveSeen.push(n); document.body.dataset.curveSeen = curveSeen.join(","); }
   }
   async function finished() {
     const j = await api("GET", `/v1/jobs/${id}`);
