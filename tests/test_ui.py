@@ -76,6 +76,7 @@ def page(ui_service, chromium):
 
 def check_axe(page, name: str) -> None:
     found = browser.axe(page)
+    print(f"axe-core, {name} page: {found or 'no violations'}")
     bad = {k: v for k, v in found.items() if k in ("critical", "serious")}
     assert bad == {}, f"axe-core on the {name} page: {found}"
 
