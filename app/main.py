@@ -21,6 +21,7 @@ from fastapi.responses import HTMLResponse, JSONResponse, Response
 from sqlalchemy import exc as sa_exc
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from app import ui
 from app.auth import Principal, keys_optional
 from app.bootstrap import prepare
 from app.contract import SchemaCache
@@ -135,6 +136,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     for r in (health, values, scoring, sessions, jobs, models):
         app.include_router(r.router)
+    ui.mount(app)  # the dashboard at /ui (page shells; their data comes from /v1)
 
     @app.get(
         "/metrics",
