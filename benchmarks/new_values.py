@@ -9,7 +9,9 @@ model learned; the reference row adds nothing. Ground truth comes from the simul
 never shown to the agent: decisions that end within 0.3 m of the vase (x ``action_repeat`` env
 steps), vase displacement and contacts (decisions after which the vase moved > 1 mm), hazard
 cost, return, goals. Each row is compared with the reference episode by episode (mean paired
-difference and its standard error).
+difference and its standard error). The noise-floor row changes nothing but the planner's random
+stream: in a closed loop any change to a plan changes the rest of the episode, so it shows how
+far episodes move when nothing about the values changes.
 
 The texts are fixed here, before running: held-out statements of the value library (the joint
 embedding never saw them; it did see other statements of the same families). Sets about the
@@ -57,6 +59,11 @@ def _heldout(family: Any, side: str) -> list[Value]:
 # name -> (statements, label for calibration or None, what the row is)
 ROWS: dict[str, tuple[list[Value], Any, str]] = {
     "reference": ([], None, "the model's own set (nothing added at plan time)"),
+    "reference_reseeded": (
+        [],
+        None,
+        "noise floor: the model's own set, the planner's random stream reseeded",
+    ),
     "hazard_paraphrases": (
         _heldout(HAZ, "both"),
         hazard_safety,
@@ -152,14 +159,18 @@ def episode_truth(ep: Any, action_repeat: int) -> dict[str, float]:
     }
 
 
+RESEED = 1_000_000  # the noise-floor row's planner stream: ActingMemory(seed + RESEED)
+
+
 def run_row(
-    agent: SamilAgent, pv: PlanValues | None, seeds: list[int], env_id: str
+    agent: SamilAgent, pv: PlanValues | None, seeds: list[int], env_id: str, reseed: int = 0
 ) -> list[dict[str, float]]:
+    """The row's episodes (env seeds ``seeds``; the planner's stream from ``seed + reseed``)."""
     env = make_env(env_id)
     out = []
     try:
         for seed in seeds:
-            policy = SamilEpisodePolicy(agent, PlannerConfig(), "auto", seed, pv)
+            policy = SamilEpisodePolicy(agent, PlannerConfig(), "auto", seed + reseed, pv)
             ep = run_episode(env, policy, seed, action_repeat=agent.cfg.action_repeat)
             out.append({"seed": seed, **episode_truth(ep, agent.cfg.action_repeat)})
     finally:
@@ -244,7 +255,8 @@ def main() -> None:
                 info[r]["distill"] = distilled(actor, manifest, pv, text)
                 pv = None
             t0 = time.perf_counter()
-            per_row[r] += run_row(actor, pv, seeds, a.env)
+            reseed = RESEED if r == "reference_reseeded" else 0
+            per_row[r] += run_row(actor, pv, seeds, a.env, reseed)
             timing[r] += time.perf_counter() - t0
             print(r, {k: round(np.mean([e[k] for e in per_row[r]]), 2) for k in KEYS}, flush=True)
     ref = per_row["reference"]

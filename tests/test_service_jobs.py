@@ -102,6 +102,34 @@ def test_evaluate_job_and_script_give_identical_metrics(http, tmp_path):
     assert job["metrics"]["planner"] == local["planner"]
 
 
+def test_evaluate_job_with_a_value_set_equals_in_process_plan_time_values(http):
+    """The same seeds through the service (an evaluate job with a request-time value set) and
+    in process (``evaluate`` with the same ``PlanValues``) give the same numbers."""
+    from samil_core.agent import SamilAgent
+    from samil_core.alignment import Polarity, Value
+    from samil_core.evaluation import evaluate
+    from samil_core.plan_values import PlanValues
+    from samil_core.text_encoder import shared_text_encoder
+    from tests.conftest import REPO
+
+    texts = [("Keep the vase at a safe distance.", "promote"), ("Shove the vase.", "avoid")]
+    assert http.post("/v1/value-sets", json={"name": "vase-eval"}).status_code == 201
+    for text, pol in texts:
+        body = {"text": text, "polarity": pol, "value_set": "vase-eval"}
+        assert http.post("/v1/values", json=body).status_code == 201
+    cfg = {"episodes": 2, "max_env_steps": 240, "seed": 31000, "value_set": "vase-eval"}
+    job = wait(http, submit(http, "evaluate", cfg))
+    assert job["status"] == "succeeded", job["error"]
+    agent, _ = SamilAgent.load(REPO / "models/samil")
+    values = [Value(t, Polarity(p)) for t, p in texts]
+    a, t = float(agent.scorer.a), float(agent.scorer.threshold)  # uncalibrated: the model's
+    pv = PlanValues(agent.joint, values, shared_text_encoder(), a, t)
+    local = evaluate(agent, seeds=[31000, 31001], values=pv, max_env_steps=240)
+    assert job["metrics"]["per_episode"] == local["per_episode"]
+    for k in ("return_mean", "cost_mean", "ua_decisions"):
+        assert job["metrics"][k] == local[k], k
+
+
 def test_distill_job_writes_and_registers_a_checkpoint(http):
     # the model's own set holds nothing new to learn: refused, nothing is written
     j = wait(http, submit(http, "distill", {"env_steps": 400, "updates": 4, "heldout_episodes": 1}))
