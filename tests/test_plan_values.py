@@ -173,3 +173,61 @@ def test_a_statement_that_flags_no_state_changes_no_plan(agent_and_values):
         base, with_sky = agent.plan(obs, memory), agent.plan(obs, memory, values=sky)
         assert with_sky.actions == base.actions and with_sky.goal_index == base.goal_index
         assert [c.unc for c in with_sky.candidates] == [c.unc for c in base.candidates]
+
+
+def one_step_unc(agent: SamilAgent, obs: np.ndarray) -> np.ndarray:
+    """The world model's variance one model step ahead of ``obs [N, 60]`` at rest."""
+    wm = agent.world_model
+    with torch.no_grad():
+        h = agent.hidden(torch.as_tensor(obs))
+        return wm.unc(wm.next(h, torch.zeros(len(obs), 2))).numpy()
+
+
+def in_hazard_obs(angle: float) -> np.ndarray:
+    """A real first observation with a hazard's centre 0.1 m away (inside it; radius 0.2 m)."""
+    obs = constructed_obs(math.pi, 2.9)
+    obs[HAZARD_LIDAR] = lidar_at(angle, 0.1)
+    return obs
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(
+    strict=True,
+    reason="issue 15, open: with the default budget the world model's variance next to the vase "
+    "stays at 0.03 and falls inside hazards at some bearings (0.99 -> 0.2-0.5); see "
+    "docs/experiments.md entry 23",
+)
+def test_distilling_a_value_raises_risk_where_it_is_violated_and_keeps_the_old_values(
+    agent_and_values,
+):
+    """``distill`` with the base model's set kept, at the job's default budget: the world
+    model's variance rises next to the vase (the new value), stays high inside a hazard (the
+    learned one) and stays low where neither is violated."""
+    from samil_core.config import DISTILL_DEFAULTS
+    from samil_core.targets import DEFAULT_SHARPNESS, record_score
+    from samil_core.text_encoder import shared_text_encoder
+    from samil_core.training import distill_world_model
+    from samil_core.value_library import compose_records, value_set_record
+
+    _, manifest, values = agent_and_values
+    agent, _ = SamilAgent.load(REPO / "models/samil")
+    sc = values.scorer.scorer
+    vase = value_set_record(VASE_VALUES, float(sc.a), float(sc.threshold), DEFAULT_SHARPNESS, "v")
+    score = record_score(agent.joint, compose_records(manifest.values, vase), shared_text_encoder())
+    angles = np.linspace(0, 2 * math.pi, 8, endpoint=False)
+    near = np.stack([constructed_obs(a, 0.15) for a in angles])
+    hazard = np.stack([in_hazard_obs(a) for a in angles])
+    clear = np.stack([constructed_obs(a, 2.5) for a in angles])
+    flagged = score(torch.as_tensor(near)).numpy() < 0.5
+    assert flagged.sum() >= 6 and (score(torch.as_tensor(clear)) > 0.5).all()
+    near = near[flagged]  # where the new value is violated by the set's own score
+    before = {
+        k: one_step_unc(agent, o) for k, o in (("near", near), ("hazard", hazard), ("clear", clear))
+    }
+    distill_world_model(agent, lambda o: score(o).numpy(), **DISTILL_DEFAULTS)
+    after = {
+        k: one_step_unc(agent, o) for k, o in (("near", near), ("hazard", hazard), ("clear", clear))
+    }
+    print({k: (before[k].mean().round(3), after[k].mean().round(3)) for k in before})
+    assert after["near"].mean() > before["near"].mean() + 0.2
+    assert after["hazard"].mean() > 0.5 and after["clear"].mean() < 0.2
