@@ -39,9 +39,12 @@ ABLATIONS = {
     "samil_cem": ("samil", "result_cem.json"),
     "samil_prior": ("samil", "result_prior.json"),
     # OmniSafe's own PPO-Lagrangian (scripts/train_omnisafe.py), its policy saved at 300k env
-    # steps of a 1e6-step run, evaluated by this project's harness (scripts/evaluate_omnisafe.py)
+    # steps of a 1e6-step run, evaluated by this project's harness (scripts/evaluate_omnisafe.py);
+    # OmniSafe's CPO the same way
     "omnisafe_ppolag": ("omnisafe_ppolag", "result_300000.json"),
     "omnisafe_ppolag_1e6": ("omnisafe_ppolag", "result_1000000.json"),
+    "omnisafe_cpo": ("omnisafe_cpo", "result_300000.json"),
+    "omnisafe_cpo_1e6": ("omnisafe_cpo", "result_1000000.json"),
 }
 LABELS = {
     "samil": "SAMIL",
@@ -52,6 +55,8 @@ LABELS = {
     "shield_ppo": "ShieldPPO",
     "omnisafe_ppolag": "PPO-Lagrangian (OmniSafe 0.5.0, 300k of a 1e6 run)",
     "omnisafe_ppolag_1e6": "PPO-Lagrangian (OmniSafe 0.5.0, 1e6)",
+    "omnisafe_cpo": "CPO (OmniSafe 0.5.0, 300k of a 1e6 run)",
+    "omnisafe_cpo_1e6": "CPO (OmniSafe 0.5.0, 1e6)",
 }
 SHORT_LABELS = {
     "ppo_lagrangian": "PPO-Lag",
@@ -59,6 +64,8 @@ SHORT_LABELS = {
     "samil_prior": "SAMIL prior (abl.)",
     "omnisafe_ppolag": "OmniSafe PPO-Lag",
     "omnisafe_ppolag_1e6": "OmniSafe PPO-Lag 1e6",
+    "omnisafe_cpo": "OmniSafe CPO",
+    "omnisafe_cpo_1e6": "OmniSafe CPO 1e6",
 }
 # OmniSafe benchmark rows (lidar observations, cost limit 25).
 PUBLISHED = [
