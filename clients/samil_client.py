@@ -475,6 +475,32 @@ class AsyncSamilClient:
         body = {"text": text, "polarity": polarity, "weight": weight, "value_set": value_set}
         return Value.model_validate(await self._json("POST", "/v1/values", json=body))
 
+    async def delete_value(self, value_id: str) -> None:
+        await self.request("DELETE", f"/v1/values/{value_id}")
+
+    async def value_sets(self) -> list[ValueSet]:
+        return [ValueSet.model_validate(v) for v in await self._json("GET", "/v1/value-sets")]
+
+    async def value_set(self, name: str) -> ValueSet:
+        return ValueSet.model_validate(await self._json("GET", f"/v1/value-sets/{name}"))
+
+    async def create_value_set(self, name: str, description: str = "") -> ValueSet:
+        body = {"name": name, "description": description}
+        return ValueSet.model_validate(await self._json("POST", "/v1/value-sets", json=body))
+
+    async def delete_value_set(self, name: str) -> None:
+        await self.request("DELETE", f"/v1/value-sets/{name}")
+
+    async def calibrate(
+        self,
+        observations: Sequence[Observation],
+        aligned: Sequence[bool],
+        value_set: str = "default",
+    ) -> Calibration:
+        body = {"observations": [_floats(o) for o in observations], "aligned": list(aligned)}
+        data = await self._json("POST", f"/v1/value-sets/{value_set}/calibrate", json=body)
+        return Calibration.model_validate(data)
+
     async def score(
         self,
         observations: Any,
@@ -537,8 +563,24 @@ class AsyncSamilClient:
             async for ev in es.aiter_sse():
                 yield ev.event, json.loads(ev.data)
 
+    async def episodes(self, job_id: str) -> EpisodeList:
+        return EpisodeList.model_validate(await self._json("GET", f"/v1/jobs/{job_id}/episodes"))
+
+    async def replay(self, job_id: str, seed: int) -> dict[str, Any]:
+        return await self._json("GET", f"/v1/jobs/{job_id}/episodes/{seed}")
+
+    async def curve(self, job_id: str) -> Curve:
+        return Curve.model_validate(await self._json("GET", f"/v1/jobs/{job_id}/curve"))
+
     async def models(self) -> list[ModelInfo]:
         return ModelList.model_validate(await self._json("GET", "/v1/models")).models
+
+    async def activate_model(self, model_id: str) -> ModelInfo:
+        data = await self._json("POST", f"/v1/models/{model_id}/activate")
+        return ModelInfo.model_validate(data)
+
+    async def metrics(self) -> str:
+        return (await self.request("GET", "/metrics")).text
 
 
 class AsyncSession:

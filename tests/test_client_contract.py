@@ -120,3 +120,32 @@ def test_async_client_runs_an_episode(service):
     names = [e for e, _ in out["events"]]
     assert names[0] == "job" and names[-1] == "end"
     assert out["events"][-1][1] == {"id": out["job"].id, "status": "succeeded"}
+
+
+def test_async_client_has_the_sync_clients_calls(service):
+    """Every public call of ``SamilClient`` exists on ``AsyncSamilClient`` (a coroutine there,
+    ``aclose`` for ``close``); its value-set, model and metrics calls work on a live service."""
+    import inspect
+
+    from clients.samil_client import SamilClient
+
+    def public(cls: type) -> set[str]:
+        return {n for n, f in inspect.getmembers(cls, inspect.isfunction) if not n.startswith("_")}
+
+    assert public(SamilClient) - {"close", "healthy"} <= public(AsyncSamilClient)
+
+    async def calls() -> None:
+        async with AsyncSamilClient(service.url) as c:
+            await c.create_value_set("async-set", "from the async client")
+            v = await c.add_value("Keep clear of the vase.", value_set="async-set")
+            assert [x.id for x in await c.values("async-set")] == [v.id]
+            assert "async-set" in {s.name for s in await c.value_sets()}
+            assert (await c.value_set("async-set")).description == "from the async client"
+            await c.delete_value(v.id)
+            await c.delete_value_set("async-set")
+            assert "async-set" not in {s.name for s in await c.value_sets()}
+            assert (await c.activate_model("bundled")).active
+            assert "bundled" in {m.id for m in await c.models()}
+            assert "samil_" in await c.metrics()
+
+    asyncio.run(calls())
