@@ -346,6 +346,11 @@ class ModelRuntime:
 
         over = dict(overrides or {})
         if simulations is not None:
+            if over.get("simulations") not in (None, simulations):
+                raise Invalid(
+                    f"simulations={simulations} and planner.simulations={over['simulations']}"
+                    " disagree: give one"
+                )
             over["simulations"] = simulations
         sims = over.get("simulations")
         if sims is not None and sims > self.settings.max_simulations:

@@ -208,6 +208,8 @@ def test_bad_input_is_a_clear_4xx(http):
     assert "value set" in bad(http, "/v1/plan", {"observation": obs60(), "value_set": "x"}, 404)
     bad(http, "/v1/plan", b"{not json")
     bad(http, "/v1/plan", {"observation": obs60(), "simulations": 10**6})
+    two = {"observation": obs60(), "simulations": 4, "planner": {"simulations": 8}}
+    assert "disagree" in bad(http, "/v1/plan", two)
     bad(http, "/v1/jobs", {"kind": "evaluate", "config": {"episodes": 0}})
     bad(http, "/v1/jobs", {"kind": "nope"})
     assert http.get("/v1/jobs/nope").status_code == 404
