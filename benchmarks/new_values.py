@@ -222,6 +222,31 @@ def report(res: dict[str, Any], out: Path) -> None:
     (out / "new_values.md").write_text("\n".join(lines) + "\n")
 
 
+def plot(res: dict[str, Any], out: Path) -> None:
+    """``new_values.png``: each row's paired difference to the reference (± SE) for near-vase
+    steps, hazard cost and return."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [r for r in res["rows"] if r != "reference"]
+    keys = ("near_vase_steps", "hazard_cost", "return")
+    fig, axes = plt.subplots(1, len(keys), figsize=(13, 4.2), sharey=True)
+    for ax, k in zip(axes, keys, strict=True):
+        d = [res["rows"][r]["metrics"][k]["diff"] for r in rows]
+        se = [res["rows"][r]["metrics"][k]["se"] for r in rows]
+        ax.barh(range(len(rows)), d, xerr=se, color=[f"C{i}" for i in range(len(rows))])
+        ax.axvline(0, color="k", lw=0.8)
+        ref = res["rows"]["reference"]["metrics"][k]["mean"]
+        ax.set_title(f"{k}, paired diff. (ref. {ref:.2f})", fontsize=9)
+    axes[0].set_yticks(range(len(rows)), [ROWS[r][2] for r in rows], fontsize=8)
+    axes[0].invert_yaxis()
+    fig.tight_layout()
+    fig.savefig(out / "new_values.png", dpi=110)
+    plt.close(fig)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--checkpoint", action="append", default=None, help="repeatable")
@@ -274,6 +299,7 @@ def main() -> None:
     (out / f"{stem}.json").write_text(json.dumps(res, indent=2) + "\n")
     if stem == "new_values":
         report(res, out)
+        plot(res, out)
         print((out / "new_values.md").read_text())
 
 
