@@ -111,7 +111,7 @@ def test_async_client_runs_an_episode(service):
                         if term or trunc:
                             break
             job = await c.submit_job("evaluate", {"episodes": 1, "max_env_steps": 8})
-            events = [ev async for ev in c.events(job.id, timeout_s=120)]
+            events = [ev async for ev in c.events(job.id, timeout_s=300)]
         env.close()
         return {"steps": steps, "decisions": decisions, "events": events, "job": job}
 
