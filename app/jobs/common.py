@@ -52,3 +52,24 @@ def job_plan_values(ctx: Any, agent: Any, manifest: Any, model_id: str, name: st
         return build_plan_values(
             agent, manifest, model_id, vs, rows, shared_text_encoder(ctx.settings.text_model)
         )
+
+
+class StepCounter:
+    """``on_step`` callback for ``run_episode``: progress over total env steps + cancel checks."""
+
+    def __init__(
+        self,
+        ctx: Any,
+        total: int,
+        label: str,
+        start: int = 0,
+        span: float = 1.0,
+        offset: float = 0.0,
+    ) -> None:
+        self.ctx, self.total, self.label = ctx, max(total, 1), label
+        self.done, self.span, self.offset = start, span, offset
+
+    def __call__(self, n: int) -> None:
+        self.done += n
+        frac = self.offset + self.span * self.done / self.total
+        self.ctx.progress(frac, f"{self.label}: {self.done}/{self.total} env steps")
