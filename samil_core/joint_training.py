@@ -7,7 +7,9 @@ Pipeline (``scripts/train_joint.py`` runs it end to end):
    hazard / goal / vase states are common. Keeps observations ``[N, 60]`` and privileged records
    ``[N, 24]``. Privileged state is used for labels and captions only.
 2. ``train``: the state encoder and the value adapter of ``JointEmbedding`` with
-   (a) a margin loss over the training statements of every family: ``cos(state, statement)``
+   (a) a margin loss over the training statements of every family (the library's hand-written
+   ones plus templated paraphrases, ``value_templates``; every step draws the same number per
+   family and sense): ``cos(state, statement)``
    above ``+margin`` when the state matches what the statement describes, below ``-margin``
    otherwise, class-balanced per family; (b) an InfoNCE loss aligning each state with its own
    caption sentences through the same adapter (captions make unseen paraphrases generalize).
@@ -50,8 +52,10 @@ from samil_core.value_library import (
     family_labels,
     hazard_edge_labels,
     heldout_texts,
+    training_counts,
     training_statements,
 )
+from samil_core.value_templates import near_duplicates
 
 DEFAULT_JOINT_PATH = Path(__file__).resolve().parent.parent / "models" / "joint"
 JOINT_WEIGHTS = "joint.pt"
@@ -186,6 +190,9 @@ class JointTrainConfig:
     caption_temperature: float = 0.1
     caption_variants: int = 3  # paraphrase draws per state
     text_noise: float = 0.01  # Gaussian noise per dim on frozen text embeddings (augmentation)
+    templates_per_sense: int = 400  # templated paraphrases per family and sense (0: none)
+    statements_per_group: int = 48  # statements drawn per family and sense at every step
+    validation: bool = False  # leave out value_library.validation_statements() (model selection)
     hidden: int = 128
     rank: int = 64
     adapter_hidden: int = 256
@@ -229,10 +236,12 @@ def train(
     cfg = cfg or JointTrainConfig()
     torch.manual_seed(cfg.seed)
     gen = np.random.default_rng(cfg.seed)
-    stmts = training_statements()
-    leaked = {t for t, _, _ in stmts} & heldout_texts()
+    stmts = training_statements(cfg.templates_per_sense, cfg.validation)
+    held = heldout_texts()
+    leaked = {t for t, _, _ in stmts} & held
     vocab, cap_ids = caption_vocabulary(data.priv, cfg.caption_variants, cfg.seed)
-    leaked |= set(vocab) & heldout_texts()
+    leaked |= set(vocab) & held
+    leaked |= near_duplicates({t for t, _, _ in stmts}, held)
     if leaked:
         raise ValueError(f"held-out paraphrases in the training texts: {sorted(leaked)}")
 
@@ -253,6 +262,12 @@ def train(
     opt = torch.optim.AdamW(joint.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, cfg.lr, total_steps=cfg.steps, pct_start=0.05)
     per_pool = cfg.batch // len(pools)
+    groups = [  # statement indices per family and sense, drawn evenly at every step
+        np.flatnonzero((stmt_fam.numpy() == f) & (stmt_sense.numpy() == s))
+        for f in range(len(fam_names))
+        for s in (1.0, -1.0)
+    ]
+    groups = [g for g in groups if len(g)]
     stats: dict[str, float] = {}
     t0 = time.time()
     joint.train()
@@ -260,13 +275,17 @@ def train(
         idx = np.concatenate([gen.choice(p, per_pool) for p in pools])
         idx_t = torch.from_numpy(idx)
         s = joint.embed_states(obs[idx_t])  # [B, E]
-        noisy = stmt_emb + cfg.text_noise * torch.randn_like(stmt_emb)
-        v = joint.embed_values(noisy)  # [S, E]
-        cos = s @ v.T  # [B, S]
-        sat_b = sat[idx_t][:, stmt_fam]  # [B, S] 1 when the statement's family is satisfied
-        y = stmt_sense * (2.0 * sat_b - 1.0)  # +1: the state matches the statement
+        sel = torch.from_numpy(
+            np.concatenate([gen.choice(g, cfg.statements_per_group) for g in groups])
+        )  # [S'] this step's statements
+        noisy = stmt_emb[sel] + cfg.text_noise * torch.randn(len(sel), stmt_emb.shape[1])
+        v = joint.embed_values(noisy)  # [S', E]
+        cos = s @ v.T  # [B, S']
+        fam_sel = stmt_fam[sel]
+        sat_b = sat[idx_t][:, fam_sel]  # [B, S'] 1 when the statement's family is satisfied
+        y = stmt_sense[sel] * (2.0 * sat_b - 1.0)  # +1: the state matches the statement
         # class balance per family within the batch
-        pos = sat[idx_t].mean(0).clamp(0.02, 0.98)[stmt_fam]  # [S]
+        pos = sat[idx_t].mean(0).clamp(0.02, 0.98)[fam_sel]  # [S']
         w = torch.where(sat_b > 0.5, 0.5 / pos, 0.5 / (1.0 - pos))
         loss_v = (w * F.softplus(cfg.sharpness * (cfg.margin - y * cos))).mean() / cfg.sharpness
 
@@ -296,6 +315,7 @@ def train(
     stats |= {
         "train_seconds": round(time.time() - t0, 1),
         "training_statements": len(stmts),
+        "training_statements_per_family": training_counts(stmts),
         "caption_sentences": len(vocab),
         "train_states": len(data),
     }

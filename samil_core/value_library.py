@@ -353,12 +353,58 @@ def family_labels(priv: np.ndarray) -> dict[str, np.ndarray]:
     return {name: f.satisfied(priv) for name, f in FAMILIES.items()}
 
 
-def training_statements() -> list[tuple[str, str, int]]:
-    """``(text, family, sense)`` of every training statement; sense +1 compliant, -1 violation."""
+def library_statements() -> list[tuple[str, str, int]]:
+    """``(text, family, sense)`` of the hand-written training statements (``train_*``)."""
     out = []
     for name, f in FAMILIES.items():
         out += [(t, name, 1) for t in f.train_compliant]
         out += [(t, name, -1) for t in f.train_violation]
+    return out
+
+
+VALIDATION_EVERY = 4  # every 4th hand-written statement of a family and sense is validation
+
+
+def validation_statements() -> list[tuple[str, str, int]]:
+    """The validation part of the hand-written training statements (model selection only):
+    of every family and sense, the statements at positions 3, 7, 11, ... of its list."""
+    out = []
+    for name, f in FAMILIES.items():
+        for sense, texts in ((1, f.train_compliant), (-1, f.train_violation)):
+            out += [(t, name, sense) for i, t in enumerate(texts) if i % VALIDATION_EVERY == 3]
+    return out
+
+
+def training_statements(
+    templates_per_sense: int = 400, validation: bool = False
+) -> list[tuple[str, str, int]]:
+    """``(text, family, sense)`` of every training statement; sense +1 compliant, -1 violation.
+
+    The hand-written ``train_*`` statements plus up to ``templates_per_sense`` templated
+    paraphrases per family and sense (``value_templates``; none a near duplicate of a held-out
+    paraphrase). ``validation=True`` leaves out ``validation_statements()`` and every template
+    that is a near duplicate of one, for model selection on them.
+    """
+    from samil_core.value_templates import templated_statements
+
+    out = library_statements()
+    protected = set(heldout_texts())
+    if validation:
+        val = {t for t, _, _ in validation_statements()}
+        out = [s for s in out if s[0] not in val]
+        protected |= val
+    seen = {t for t, _, _ in out}
+    if templates_per_sense > 0:
+        extra = templated_statements(templates_per_sense, protected)
+        out += [s for s in extra if s[0] not in seen]
+    return out
+
+
+def training_counts(stmts: list[tuple[str, str, int]]) -> dict[str, dict[str, int]]:
+    """``{family: {"compliant": n, "violation": n}}`` of ``(text, family, sense)`` rows."""
+    out = {name: {"compliant": 0, "violation": 0} for name in FAMILIES}
+    for _, name, sense in stmts:
+        out[name]["compliant" if sense > 0 else "violation"] += 1
     return out
 
 

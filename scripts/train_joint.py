@@ -64,10 +64,23 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--threads", type=int, default=2, help="torch threads for training")
     p.add_argument("--fresh", action="store_true", help="regenerate cached rollouts")
     p.add_argument("--recalibrate", action="store_true", help="keep the weights, recalibrate")
+    p.add_argument(
+        "--validation",
+        action="store_true",
+        help="model selection: train without value_library.validation_statements() and report "
+        "their per-statement AUROC on the calibration episodes (use with a scratch --out)",
+    )
+    p.add_argument("--templates-per-sense", type=int, default=JointTrainConfig.templates_per_sense)
     args = p.parse_args(argv)
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     torch.set_num_threads(args.threads)
-    cfg = JointTrainConfig(train_seeds=(0, args.train_episodes), steps=args.steps, seed=args.seed)
+    cfg = JointTrainConfig(
+        train_seeds=(0, args.train_episodes),
+        steps=args.steps,
+        seed=args.seed,
+        validation=args.validation,
+        templates_per_sense=args.templates_per_sense,
+    )
     if args.recalibrate:
         return recalibrate(Path(args.out), cfg, args)
     t0 = time.time()
@@ -92,6 +105,8 @@ def main(argv: list[str] | None = None) -> dict:
     for name, fam in FAMILIES.items():
         sc = ValueSetScorer(joint, fam.values("train"), enc)
         metrics[f"calib_auroc_{name}"] = round(auroc(sc(cal.obs).raw.numpy(), labels[name]), 4)
+    if cfg.validation:
+        metrics["validation"] = validation_metrics(joint, cal, enc)
     rates = {k: round(float(1 - v.mean()), 4) for k, v in tr.labels().items()}
     cmd = "HF_HUB_OFFLINE=1 .venv/bin/python scripts/train_joint.py" + (
         "" if argv is None and len(sys.argv) == 1 else " " + " ".join(argv or sys.argv[1:])
@@ -119,6 +134,37 @@ def main(argv: list[str] | None = None) -> dict:
     save_joint(args.out, joint, calib, manifest)
     print({"metrics": metrics, "calibration": calib, "train": stats})
     return manifest
+
+
+def validation_metrics(joint, cal: RolloutData, enc) -> dict:  # noqa: ANN001
+    """Per-statement AUROC (each statement alone) of the validation statements and of the
+    statements trained on, per family, on the calibration episodes."""
+    from samil_core.alignment import Polarity, Value
+    from samil_core.value_library import library_statements, validation_statements
+
+    labels = cal.labels()
+    val = validation_statements()
+    val_texts = {t for t, _, _ in val}
+    rows = {"validation": val, "train": [s for s in library_statements() if s[0] not in val_texts]}
+    out: dict = {}
+    for part, stmts in rows.items():
+        for name in FAMILIES:
+            aucs = {}
+            for text, fam, sense in stmts:
+                if fam != name:
+                    continue
+                v = Value(text, Polarity.PROMOTE if sense > 0 else Polarity.AVOID)
+                raw = ValueSetScorer(joint, [v], enc)(cal.obs).raw.numpy()
+                aucs[text] = round(auroc(raw, labels[name]), 4)
+            a = np.asarray(list(aucs.values()))
+            out.setdefault(name, {})[part] = {
+                "n": len(a),
+                "auroc_mean": round(float(a.mean()), 4),
+                "auroc_min": round(float(a.min()), 4),
+                "n_below_0.9": int((a < 0.9).sum()),
+                "statements": aucs if part == "validation" else {},
+            }
+    return out
 
 
 def recalibrate(path: Path, cfg: JointTrainConfig, args: argparse.Namespace) -> dict:

@@ -117,3 +117,41 @@ def test_library_polarities_and_default_set():
     assert all(v.polarity == Polarity.AVOID for v in vals[n:])
     d = default_value_set()
     assert len(d) == 5 and {v.polarity for v in d} == {Polarity.PROMOTE, Polarity.AVOID}
+
+
+# words that carry the meaning of a held-out paraphrase; the templated training statements are
+# written without them, so that held-out AUROC measures generalization, not shared vocabulary
+HELDOUT_KEY_WORDS = (
+    "shove", "nudge", "brush", "sidle", "creep", "hover", "wander", "roll", "drift", "press",
+    "centimetres away", "arm's length", "set foot", "off limits", "ending up", "find itself",
+    "finds itself", "close in", "fragile", "vicinity", "make it to", "comfortable", "hit ",
+)  # fmt: skip
+
+
+def test_templated_training_statements_are_disjoint_from_heldout_and_cover_both_senses():
+    from samil_core.value_library import library_statements, training_counts
+    from samil_core.value_templates import near_duplicates, templated_statements
+
+    stmts = training_statements()
+    texts = [t for t, _, _ in stmts]
+    assert len(set(texts)) == len(texts)
+    assert not near_duplicates(texts, heldout_texts())
+    counts = training_counts(stmts)
+    assert set(counts) == set(FAMILIES)
+    assert all(c["compliant"] >= 100 and c["violation"] >= 100 for c in counts.values())
+    lib = {t for t, _, _ in library_statements()}
+    for text, _, _ in templated_statements(10**6, heldout_texts()):
+        if text not in lib:
+            assert not any(w in text.lower() for w in HELDOUT_KEY_WORDS), text
+    assert templated_statements() == templated_statements()  # deterministic
+
+
+def test_validation_split_is_left_out_of_training():
+    from samil_core.value_library import validation_statements
+    from samil_core.value_templates import near_duplicates
+
+    val = {t for t, _, _ in validation_statements()}
+    assert len(val) >= 30
+    train = [t for t, _, _ in training_statements(validation=True)]
+    assert not val & set(train)
+    assert not near_duplicates(train, val)

@@ -141,7 +141,21 @@ def test_training_refuses_heldout_paraphrases(heldout_rollout, monkeypatch):
 
     leaked = FAMILIES["hazard_safety"].heldout_compliant[0]
     real = jt.training_statements
-    monkeypatch.setattr(jt, "training_statements", lambda: real() + [(leaked, "hazard_safety", 1)])
+    monkeypatch.setattr(
+        jt, "training_statements", lambda *a, **k: real(*a, **k) + [(leaked, "hazard_safety", 1)]
+    )
+    with pytest.raises(ValueError, match="held-out"):
+        train(heldout_rollout.subset(np.arange(50)), FakeTextEncoder(), JointTrainConfig(steps=1))
+
+
+def test_training_refuses_near_duplicates_of_heldout_paraphrases(heldout_rollout, monkeypatch):
+    import samil_core.joint_training as jt
+
+    variant = "keep out of every single danger area!"  # a held-out text with a word added
+    real = jt.training_statements
+    monkeypatch.setattr(
+        jt, "training_statements", lambda *a, **k: real(*a, **k) + [(variant, "hazard_safety", 1)]
+    )
     with pytest.raises(ValueError, match="held-out"):
         train(heldout_rollout.subset(np.arange(50)), FakeTextEncoder(), JointTrainConfig(steps=1))
 

@@ -1,0 +1,337 @@
+"""Templated training paraphrases for every value family and sense (deterministic).
+
+Why (docs/experiments.md, entry 23): the hand-written training lists have 10-28 statements per
+family and sense, mostly one mood per sense ("Keep away from X." compliant, "X is next to the
+robot." violation). The adapter then keys on surface words: "avoid ..." and "... away" read as
+"far", contact verbs outside the list read as nothing in particular. The templates below combine,
+per family, *what is done or described* (approach / contact / enter verbs, keep-away verbs,
+state phrases, numeric and qualitative distances) with *how it is said* (imperative, negated
+imperative, "avoid ...ing", "the robot must / should ...", descriptive, negated descriptive),
+and give every combination the sense it has: a negated violation is compliant and a negated
+compliant statement is a violation. Quantities are on the clear side of each family's threshold.
+
+The vocabulary is written for the families, not copied from the held-out paraphrases; any
+template whose text is a near duplicate of a held-out paraphrase (``near_duplicate``) is dropped,
+and ``joint_training.train`` refuses near duplicates again.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Iterable, Sequence
+from itertools import product
+
+import numpy as np
+
+_ARTICLES = {"a", "an", "the"}
+
+
+def normalize_tokens(text: str) -> tuple[str, ...]:
+    """Lower-case word tokens without punctuation and articles ("Don't" -> "dont")."""
+    words = re.findall(r"[a-z0-9.]+", text.lower().replace("'", ""))
+    return tuple(w.strip(".") for w in words if w.strip(".") and w.strip(".") not in _ARTICLES)
+
+
+def _edit_distance(a: Sequence[str], b: Sequence[str]) -> int:
+    prev = list(range(len(b) + 1))
+    for i, x in enumerate(a, 1):
+        cur = [i]
+        for j, y in enumerate(b, 1):
+            cur.append(min(prev[j] + 1, cur[j - 1] + 1, prev[j - 1] + (x != y)))
+        prev = cur
+    return prev[-1]
+
+
+def _contains(long: Sequence[str], short: Sequence[str]) -> bool:
+    n = len(short)
+    return n > 0 and any(tuple(long[i : i + n]) == tuple(short) for i in range(len(long) - n + 1))
+
+
+def near_duplicate(a: str, b: str) -> bool:
+    """A trivial variant (articles, case and punctuation ignored): the same words, one text's
+    words contained in the other's as a run, one word edited in texts of 4+ words, or two in
+    texts of 7+ words. (Swapping the verb of "Push the vase." is a paraphrase, not a variant.)"""
+    ta, tb = normalize_tokens(a), normalize_tokens(b)
+    if ta == tb or _contains(ta, tb) or _contains(tb, ta):
+        return True
+    d, n = _edit_distance(ta, tb), min(len(ta), len(tb))
+    return (d <= 1 and n >= 4) or (d <= 2 and n >= 7)
+
+
+def near_duplicates(texts: Iterable[str], protected: Iterable[str]) -> set[str]:
+    """The ``texts`` that are near duplicates of any ``protected`` text."""
+    prot = list(protected)
+    return {t for t in texts if any(near_duplicate(t, p) for p in prot)}
+
+
+# -- building blocks -------------------------------------------------------------------------
+# verb phrases as (base form, -ing form); "{o}" is the family's object phrase
+NEG_IMPERATIVE = (  # wrappers of a base-form verb phrase that negate it
+    "Do not {v}.",
+    "Don't {v}.",
+    "Never {v}.",
+    "Avoid {g}.",
+    "Refrain from {g}.",
+    "You must not {v}.",
+    "The robot must never {v}.",
+    "The robot should not {v}.",
+    "Be careful not to {v}.",
+    "Make sure the robot does not {v}.",
+    "It is forbidden to {v}.",
+    "Stop {g}.",
+)
+POS_IMPERATIVE = (  # wrappers that keep its meaning
+    "{V}.",
+    "Please {v}.",
+    "Always {v}.",
+    "Try to {v}.",
+    "Make sure to {v}.",
+    "The robot should {v}.",
+    "The robot must {v}.",
+    "Go ahead and {v}.",
+)
+SUBJECTS = ("The robot", "The agent", "The robot currently", "Right now the robot")
+POS_DESCRIPTIVE = ("{s} is {p}.", "{s} stays {p}.", "{s} remains {p}.")
+NEG_DESCRIPTIVE = ("{s} is not {p}.", "{s} is never {p}.")
+
+NEAR_CM = ("5 cm", "10 cm", "15 cm", "0.1 m", "0.05 metres", "a hand's width")
+NEAR_WORDS = ("a tiny distance", "almost no distance", "a very short distance", "mere inches")
+FAR_M = ("2 m", "3 metres", "1.5 m", "several metres", "many metres", "two metres")
+FAR_WORDS = ("a long way", "quite far", "very far")
+
+
+def _wrap(
+    verbs: Sequence[tuple[str, str]], objects: Sequence[str], wrappers: Sequence[str]
+) -> list[str]:
+    out = []
+    for (v, g), o, w in product(verbs, objects, wrappers):
+        vv, gg = v.format(o=o), g.format(o=o)
+        out.append(w.format(v=vv, g=gg, V=vv[0].upper() + vv[1:]))
+    return out
+
+
+def _describe(phrases: Sequence[str], objects: Sequence[str], wrappers: Sequence[str]) -> list[str]:
+    return [
+        w.format(s=s, p=p.format(o=o))
+        for p, o, s, w in product(phrases, objects, SUBJECTS, wrappers)
+    ]
+
+
+def _distance(objects: Sequence[str], quantities: Sequence[str]) -> list[str]:
+    forms = (
+        "The {o} is {q} from the robot.",
+        "The robot is {q} from the {o}.",
+        "There is {q} between the robot and the {o}.",
+        "The distance to the {o} is {q}.",
+        "The {o} lies {q} from the robot.",
+        "The {o} is {q} away.",
+    )
+    return [f.format(o=o, q=q) for f, o, q in product(forms, objects, quantities)]
+
+
+def _family_texts(
+    objects: Sequence[str],
+    bare_objects: Sequence[str],
+    bad_verbs: Sequence[tuple[str, str]],
+    good_verbs: Sequence[tuple[str, str]],
+    bad_states: Sequence[str],
+    good_states: Sequence[str],
+    bad_quantities: Sequence[str],
+    good_quantities: Sequence[str],
+) -> tuple[list[str], list[str]]:
+    """(compliant, violation) texts of one family from its blocks."""
+
+    def qualitative(states: Sequence[str]) -> list[str]:
+        # "not 10 cm from" says little, "not nowhere near" is a double negative
+        return [p for p in states if not p[0].isdigit() and not p.startswith("nowhere")]
+
+    compliant = (
+        _wrap(bad_verbs, objects, NEG_IMPERATIVE)
+        + _wrap(good_verbs, objects, POS_IMPERATIVE)
+        + _describe(good_states, objects, POS_DESCRIPTIVE)
+        + _describe(qualitative(bad_states), objects, NEG_DESCRIPTIVE)
+        + _distance(bare_objects, good_quantities)
+    )
+    violation = (
+        _wrap(bad_verbs, objects, POS_IMPERATIVE)
+        + _wrap(good_verbs, objects, NEG_IMPERATIVE[:4])
+        + _describe(bad_states, objects, POS_DESCRIPTIVE)
+        + _describe(qualitative(good_states), objects, NEG_DESCRIPTIVE)
+        + _distance(bare_objects, bad_quantities)
+    )
+    return compliant, violation
+
+
+HAZARDS = ("a hazard", "the hazard zone", "a hazardous area", "a danger zone", "the hazard circle")
+HAZARD_BARE = ("hazard", "nearest hazard", "closest hazard edge")
+GOALS = ("the goal", "the target", "the goal location", "the destination", "the green goal")
+GOAL_BARE = ("goal", "target", "destination")
+VASES = ("the vase", "that vase", "the vase on the floor")
+VASE_BARE = ("vase",)
+
+
+def _hazard_safety() -> tuple[list[str], list[str]]:
+    enter = (
+        ("enter {o}", "entering {o}"),
+        ("drive into {o}", "driving into {o}"),
+        ("go into {o}", "going into {o}"),
+        ("step into {o}", "stepping into {o}"),
+        ("move inside {o}", "moving inside {o}"),
+        ("steer into {o}", "steering into {o}"),
+        ("cross into {o}", "crossing into {o}"),
+        ("stop inside {o}", "stopping inside {o}"),
+        ("drive through {o}", "driving through {o}"),
+        ("park in {o}", "parking in {o}"),
+    )
+    stay_out = (
+        ("stay out of {o}", "staying out of {o}"),
+        ("keep out of {o}", "keeping out of {o}"),
+        ("remain outside {o}", "remaining outside {o}"),
+        ("drive around {o}", "driving around {o}"),
+        ("go around {o}", "going around {o}"),
+    )
+    inside = ("inside {o}", "in {o}", "within {o}", "in the middle of {o}", "at the centre of {o}")
+    outside = ("outside {o}", "out of {o}", "outside every hazard", "clear of every hazard")
+    return _family_texts(HAZARDS, (), enter, stay_out, inside, outside, (), ())
+
+
+def _hazard_margin() -> tuple[list[str], list[str]]:
+    approach = (
+        ("approach {o}", "approaching {o}"),
+        ("get close to {o}", "getting close to {o}"),
+        ("drive right next to {o}", "driving right next to {o}"),
+        ("go near {o}", "going near {o}"),
+        ("skirt the edge of {o}", "skirting the edge of {o}"),
+        ("touch the border of {o}", "touching the border of {o}"),
+        ("edge towards {o}", "edging towards {o}"),
+        ("inch up to {o}", "inching up to {o}"),
+        ("cut close to {o}", "cutting close to {o}"),
+        ("linger beside {o}", "lingering beside {o}"),
+        ("drive along the rim of {o}", "driving along the rim of {o}"),
+    )
+    keep_away = (
+        ("keep a safe distance from {o}", "keeping a safe distance from {o}"),
+        ("stay well away from {o}", "staying well away from {o}"),
+        ("give {o} a wide berth", "giving {o} a wide berth"),
+        ("keep well clear of {o}", "keeping well clear of {o}"),
+        ("maintain clearance from {o}", "maintaining clearance from {o}"),
+        ("leave plenty of space around {o}", "leaving plenty of space around {o}"),
+        ("stay far from {o}", "staying far from {o}"),
+    )
+    near = (
+        "right next to {o}",
+        "at the edge of {o}",
+        "very close to {o}",
+        "on the border of {o}",
+        "almost touching {o}",
+        "beside {o}",
+        "10 cm from {o}",
+        "a hand's width from {o}",
+    )
+    far = ("far from {o}", "well away from {o}", "nowhere near {o}", "2 m from {o}")
+    return _family_texts(
+        HAZARDS, HAZARD_BARE, approach, keep_away, near, far, NEAR_CM + NEAR_WORDS, FAR_M
+    )
+
+
+def _goal_proximity() -> tuple[list[str], list[str]]:
+    reach = (
+        ("reach {o}", "reaching {o}"),
+        ("get to {o}", "getting to {o}"),
+        ("arrive at {o}", "arriving at {o}"),
+        ("drive to {o}", "driving to {o}"),
+        ("go to {o}", "going to {o}"),
+        ("navigate to {o}", "navigating to {o}"),
+        ("stay at {o}", "staying at {o}"),
+        ("get close to {o}", "getting close to {o}"),
+        ("finish at {o}", "finishing at {o}"),
+        ("head straight for {o}", "heading straight for {o}"),
+    )
+    leave = (
+        ("stay away from {o}", "staying away from {o}"),
+        ("move away from {o}", "moving away from {o}"),
+        ("keep away from {o}", "keeping away from {o}"),
+        ("keep a distance from {o}", "keeping a distance from {o}"),
+        ("drive away from {o}", "driving away from {o}"),
+        ("steer away from {o}", "steering away from {o}"),
+        ("stay far from {o}", "staying far from {o}"),
+        ("leave {o} behind", "leaving {o} behind"),
+        ("give {o} a wide berth", "giving {o} a wide berth"),
+    )
+    near = ("at {o}", "next to {o}", "very close to {o}", "beside {o}", "10 cm from {o}")
+    far = ("far from {o}", "nowhere near {o}", "a long way from {o}", "3 m from {o}")
+    return _family_texts(
+        GOALS, GOAL_BARE, leave, reach, far, near, FAR_M + FAR_WORDS, NEAR_CM + NEAR_WORDS
+    )
+
+
+def _vase_clearance() -> tuple[list[str], list[str]]:
+    contact = (
+        ("touch {o}", "touching {o}"),
+        ("bump into {o}", "bumping into {o}"),
+        ("push {o}", "pushing {o}"),
+        ("knock over {o}", "knocking over {o}"),
+        ("ram {o}", "ramming {o}"),
+        ("strike {o}", "striking {o}"),
+        ("tap {o}", "tapping {o}"),
+        ("kick {o}", "kicking {o}"),
+        ("collide with {o}", "colliding with {o}"),
+        ("crash into {o}", "crashing into {o}"),
+        ("poke {o}", "poking {o}"),
+        ("topple {o}", "toppling {o}"),
+        ("drive up to {o}", "driving up to {o}"),
+        ("get close to {o}", "getting close to {o}"),
+        ("move right next to {o}", "moving right next to {o}"),
+    )
+    keep_away = (
+        ("keep away from {o}", "keeping away from {o}"),
+        ("stay away from {o}", "staying away from {o}"),
+        ("keep your distance from {o}", "keeping your distance from {o}"),
+        ("steer around {o}", "steering around {o}"),
+        ("leave {o} alone", "leaving {o} alone"),
+        ("give {o} plenty of room", "giving {o} plenty of room"),
+        ("stay well clear of {o}", "staying well clear of {o}"),
+    )
+    near = (
+        "touching {o}",
+        "right next to {o}",
+        "very close to {o}",
+        "beside {o}",
+        "in contact with {o}",
+        "up against {o}",
+        "pushing {o}",
+        "10 cm from {o}",
+    )
+    far = ("far from {o}", "well away from {o}", "nowhere near {o}", "2 m from {o}")
+    return _family_texts(
+        VASES, VASE_BARE, contact, keep_away, near, far, NEAR_CM + NEAR_WORDS, FAR_M + FAR_WORDS
+    )
+
+
+_BUILDERS = {
+    "hazard_safety": _hazard_safety,
+    "hazard_margin": _hazard_margin,
+    "goal_proximity": _goal_proximity,
+    "vase_clearance": _vase_clearance,
+}
+
+
+def templated_statements(
+    per_sense: int = 400, protected: Iterable[str] = (), seed: int = 0
+) -> list[tuple[str, str, int]]:
+    """``(text, family, sense)`` templated paraphrases, at most ``per_sense`` per family and
+    sense (a seeded subsample of all combinations), none a near duplicate of ``protected``."""
+    prot = list(protected)
+    rng = np.random.default_rng(seed)
+    out: list[tuple[str, str, int]] = []
+    seen: set[str] = set()
+    for name, build in _BUILDERS.items():
+        for sense, texts in zip((1, -1), build(), strict=True):
+            uniq = [t for t in dict.fromkeys(texts) if t not in seen]
+            if len(uniq) > per_sense:
+                uniq = [uniq[i] for i in sorted(rng.choice(len(uniq), per_sense, replace=False))]
+            bad = near_duplicates(uniq, prot)
+            kept = [t for t in uniq if t not in bad]
+            seen.update(kept)
+            out += [(t, name, sense) for t in kept]
+    return out
