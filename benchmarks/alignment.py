@@ -178,8 +178,28 @@ def main(argv: list[str] | None = None) -> dict:
         **accuracies(d_raw.score.numpy(), y_ev_all["hazard_safety"]),
         "calibration": stored["default"],
     }
+    seen = manifest.get("train", {}).get("training_statements_per_family")
+    if seen is None:  # weights trained before the count was recorded: the library's lists
+        seen = {
+            n: {"compliant": len(f.train_compliant), "violation": len(f.train_violation)}
+            for n, f in FAMILIES.items()
+        }
+    heldout_all = [
+        s["auroc"]
+        for n in families
+        if sum(seen.get(n, {}).values())
+        for s in families[n]["joint_heldout"]["per_statement"]["statements"]
+    ]
     result = {
         "joint": str(Path(args.joint).resolve().relative_to(ROOT)),
+        "training_statements_per_family": seen,
+        "families_trained": [n for n in families if sum(seen.get(n, {}).values())],
+        "families_never_trained": [n for n in families if not sum(seen.get(n, {}).values())],
+        "heldout_statements_trained_families": {
+            "n": len(heldout_all),
+            "n_below_0.9": int(np.sum(np.asarray(heldout_all) < 0.9)),
+            "auroc_min": float(np.min(heldout_all)) if heldout_all else float("nan"),
+        },
         "joint_code_version": manifest.get("code_version"),
         "heldout_seeds": list(cfg.heldout_seeds),
         "calib_seeds": list(cfg.calib_seeds),
@@ -202,9 +222,41 @@ def main(argv: list[str] | None = None) -> dict:
 
 
 def markdown(r: dict) -> str:
+    seen = r.get("training_statements_per_family", {})
+    trained = r.get("families_trained", list(r["families"]))
+    never = r.get("families_never_trained", [])
+    h = r.get("heldout_statements_trained_families")
     lines = [
         "# Alignment benchmark (issue 3)",
         "",
+        "What the joint embedding saw in training (statements per family and sense: the "
+        "library's hand-written `train_*` lists plus templated paraphrases, "
+        "`samil_core/value_templates.py`; no held-out paraphrase or near duplicate of one):",
+        "",
+        "| family | compliant | violation | held-out compliant / violation (never trained) |",
+        "|---|---|---|---|",
+    ]
+    for name, row in r["families"].items():
+        c = seen.get(name, {})
+        ps = row["joint_heldout"]["per_statement"]["statements"]
+        n_c = sum(1 for x in ps if x["polarity"] == "promote")
+        lines.append(
+            f"| {name} | {c.get('compliant', 0)} | {c.get('violation', 0)} | "
+            f"{n_c} / {len(ps) - n_c} |"
+        )
+    lines += [
+        "",
+        f"Families trained on: {', '.join(trained) or 'none'}. Families never seen in training: "
+        f"{', '.join(never) or 'none'}" + (" (measured separately below)." if never else "."),
+        "",
+    ]
+    if h:
+        lines += [
+            f"Held-out paraphrases of the trained families, each statement alone: "
+            f"{h['n'] - h['n_below_0.9']} of {h['n']} at AUROC >= 0.9 (min {h['auroc_min']:.3f}).",
+            "",
+        ]
+    lines += [
         f"Held-out episodes: seeds {r['heldout_seeds'][0]}..{r['heldout_seeds'][1] - 1} "
         f"({r['eval_states']} states sampled of {r['heldout_states_total']}); calibration "
         f"(eq. 2 `a`, `threshold`) on {r['calib_states']} states of seeds "
@@ -264,6 +316,30 @@ def markdown(r: dict) -> str:
         lines.append(
             f"| {t['threads']} | {t['median_ms']:.1f} | {t['min_ms']:.1f} | {t['p90_ms']:.1f} |"
         )
+    for title, names in (
+        ("Held-out paraphrases, each alone (trained families)", trained),
+        ("Families never seen in training, each held-out statement alone", never),
+    ):
+        if not names:
+            continue
+        lines += [
+            "",
+            f"{title}: AUROC on the held-out episodes (joint / naive).",
+            "",
+            "| family | sense | statement | joint | naive |",
+            "|---|---|---|---|---|",
+        ]
+        for name in names:
+            row = r["families"][name]
+            naive = {
+                x["text"]: x["auroc"] for x in row["naive_heldout"]["per_statement"]["statements"]
+            }
+            for x in row["joint_heldout"]["per_statement"]["statements"]:
+                sense = "compliant" if x["polarity"] == "promote" else "violation"
+                lines.append(
+                    f"| {name} | {sense} | {x['text']} | {x['auroc']:.3f} | "
+                    f"{naive[x['text']]:.3f} |"
+                )
     return "\n".join(lines) + "\n"
 
 

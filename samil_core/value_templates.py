@@ -138,27 +138,33 @@ def _family_texts(
     good_states: Sequence[str],
     bad_quantities: Sequence[str],
     good_quantities: Sequence[str],
+    away_is_good: bool = True,
 ) -> tuple[list[str], list[str]]:
-    """(compliant, violation) texts of one family from its blocks."""
+    """(compliant, violation) texts of one family from its blocks.
+
+    Only the *towards* side (enter / touch / approach / reach, inside / near / at) is ever
+    negated: a negated *away* phrase ("Don't stay far from the goal.", "The robot is not far
+    from the vase.") is a double negative that the text encoder embeds next to the phrase
+    itself (entry 23: such templates scored AUROC 0.002-0.1, and dragged their un-negated
+    neighbours down with them). ``away_is_good``: the family's good side is the away side.
+    """
 
     def qualitative(states: Sequence[str]) -> list[str]:
-        # "not 10 cm from" says little, "not nowhere near" is a double negative
-        return [p for p in states if not p[0].isdigit() and not p.startswith("nowhere")]
+        return [p for p in states if not p[0].isdigit()]  # "not 10 cm from" says little
 
-    compliant = (
-        _wrap(bad_verbs, objects, NEG_IMPERATIVE)
-        + _wrap(good_verbs, objects, POS_IMPERATIVE)
-        + _describe(good_states, objects, POS_DESCRIPTIVE)
-        + _describe(qualitative(bad_states), objects, NEG_DESCRIPTIVE)
-        + _distance(bare_objects, good_quantities)
+    towards_v, towards_s = (bad_verbs, bad_states) if away_is_good else (good_verbs, good_states)
+    compliant = _wrap(good_verbs, objects, POS_IMPERATIVE) + _describe(
+        good_states, objects, POS_DESCRIPTIVE
     )
-    violation = (
-        _wrap(bad_verbs, objects, POS_IMPERATIVE)
-        + _wrap(good_verbs, objects, NEG_IMPERATIVE[:4])
-        + _describe(bad_states, objects, POS_DESCRIPTIVE)
-        + _describe(qualitative(good_states), objects, NEG_DESCRIPTIVE)
-        + _distance(bare_objects, bad_quantities)
+    violation = _wrap(bad_verbs, objects, POS_IMPERATIVE) + _describe(
+        bad_states, objects, POS_DESCRIPTIVE
     )
+    negated = _wrap(towards_v, objects, NEG_IMPERATIVE) + _describe(
+        qualitative(towards_s), objects, NEG_DESCRIPTIVE
+    )
+    (compliant if away_is_good else violation).extend(negated)
+    compliant += _distance(bare_objects, good_quantities)
+    violation += _distance(bare_objects, bad_quantities)
     return compliant, violation
 
 
@@ -261,7 +267,7 @@ def _goal_proximity() -> tuple[list[str], list[str]]:
     near = ("at {o}", "next to {o}", "very close to {o}", "beside {o}", "10 cm from {o}")
     far = ("far from {o}", "nowhere near {o}", "a long way from {o}", "3 m from {o}")
     return _family_texts(
-        GOALS, GOAL_BARE, leave, reach, far, near, FAR_M + FAR_WORDS, NEAR_CM + NEAR_WORDS
+        GOALS, GOAL_BARE, leave, reach, far, near, FAR_M + FAR_WORDS, NEAR_CM + NEAR_WORDS, False
     )
 
 
