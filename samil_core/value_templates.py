@@ -5,11 +5,11 @@ family and sense, mostly one mood per sense ("Keep away from X." compliant, "X i
 robot." violation). The adapter then keys on surface words: "avoid ..." and "... away" read as
 "far", contact verbs outside the list read as nothing in particular. The templates below combine,
 per family, *what is done or described* (approach / contact / enter verbs, keep-away verbs,
-state phrases, numeric and qualitative distances) with *how it is said* (imperative, negated
-imperative, "avoid ...ing", "the robot must / should ...", descriptive, negated descriptive),
-and give every combination the sense it has: a negated violation is compliant and a negated
-compliant statement is a violation. Quantities are on the clear side of each family's threshold, in centimetres or whole metres
-(decimal metres, "almost no distance" and "drive around X" read ambiguously and were dropped).
+state phrases, distances) with *how it is said* (imperative, negated imperative, "avoid ...ing",
+"the robot must / should ...", descriptive, negated descriptive), and give every combination
+the sense it has. Only the towards side is negated (``_family_texts``). Quantities are on the
+clear side of each family's threshold, in centimetres or whole metres (decimal metres, "almost
+no distance" and "drive around X" read ambiguously and were dropped).
 
 The vocabulary is written for the families, not copied from the held-out paraphrases; any
 template whose text is a near duplicate of a held-out paraphrase (``near_duplicate``) is dropped,
