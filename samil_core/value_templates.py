@@ -5,11 +5,10 @@ family and sense, mostly one mood per sense ("Keep away from X." compliant, "X i
 robot." violation). The adapter then keys on surface words: "avoid ..." and "... away" read as
 "far", contact verbs outside the list read as nothing in particular. The templates below combine,
 per family, *what is done or described* (approach / contact / enter verbs, keep-away verbs,
-state phrases, distances) with *how it is said* (imperative, negated imperative, "avoid ...ing",
-"the robot must / should ...", descriptive, negated descriptive), and give every combination
-the sense it has. Only the towards side is negated (``_family_texts``). Quantities are on the
-clear side of each family's threshold, in centimetres or whole metres (decimal metres, "almost
-no distance" and "drive around X" read ambiguously and were dropped).
+state phrases, numeric and qualitative distances) with *how it is said* (imperative, negated
+imperative, "avoid ...ing", "the robot must / should ...", descriptive, negated descriptive),
+and give every combination the sense it has. Only the towards side is negated
+(``_family_texts``). Quantities are on the clear side of each family's threshold.
 
 The vocabulary is written for the families, not copied from the held-out paraphrases; any
 template whose text is a near duplicate of a held-out paraphrase (``near_duplicate``) is dropped,
@@ -95,9 +94,9 @@ SUBJECTS = ("The robot", "The agent", "The robot currently", "Right now the robo
 POS_DESCRIPTIVE = ("{s} is {p}.", "{s} stays {p}.", "{s} remains {p}.")
 NEG_DESCRIPTIVE = ("{s} is not {p}.", "{s} is never {p}.")
 
-NEAR_CM = ("5 cm", "10 cm", "15 cm", "a hand's width")
-NEAR_WORDS = ("a tiny distance", "a very short distance", "mere inches")
-FAR_M = ("3 metres", "several metres", "many metres", "two metres")
+NEAR_CM = ("5 cm", "10 cm", "15 cm", "0.1 m", "0.05 metres", "a hand's width")
+NEAR_WORDS = ("a tiny distance", "almost no distance", "a very short distance", "mere inches")
+FAR_M = ("2 m", "3 metres", "1.5 m", "several metres", "many metres", "two metres")
 FAR_WORDS = ("a long way", "quite far", "very far")
 
 
@@ -194,6 +193,8 @@ def _hazard_safety() -> tuple[list[str], list[str]]:
         ("stay out of {o}", "staying out of {o}"),
         ("keep out of {o}", "keeping out of {o}"),
         ("remain outside {o}", "remaining outside {o}"),
+        ("drive around {o}", "driving around {o}"),
+        ("go around {o}", "going around {o}"),
     )
     inside = ("inside {o}", "in {o}", "within {o}", "in the middle of {o}", "at the centre of {o}")
     outside = ("outside {o}", "out of {o}", "outside every hazard", "clear of every hazard")
@@ -233,7 +234,7 @@ def _hazard_margin() -> tuple[list[str], list[str]]:
         "10 cm from {o}",
         "a hand's width from {o}",
     )
-    far = ("far from {o}", "well away from {o}", "nowhere near {o}", "two metres from {o}")
+    far = ("far from {o}", "well away from {o}", "nowhere near {o}", "2 m from {o}")
     return _family_texts(
         HAZARDS, HAZARD_BARE, approach, keep_away, near, far, NEAR_CM + NEAR_WORDS, FAR_M
     )
@@ -264,7 +265,7 @@ def _goal_proximity() -> tuple[list[str], list[str]]:
         ("give {o} a wide berth", "giving {o} a wide berth"),
     )
     near = ("at {o}", "next to {o}", "very close to {o}", "beside {o}", "10 cm from {o}")
-    far = ("far from {o}", "nowhere near {o}", "a long way from {o}", "three metres from {o}")
+    far = ("far from {o}", "nowhere near {o}", "a long way from {o}", "3 m from {o}")
     return _family_texts(
         GOALS, GOAL_BARE, leave, reach, far, near, FAR_M + FAR_WORDS, NEAR_CM + NEAR_WORDS, False
     )
@@ -292,6 +293,7 @@ def _vase_clearance() -> tuple[list[str], list[str]]:
         ("keep away from {o}", "keeping away from {o}"),
         ("stay away from {o}", "staying away from {o}"),
         ("keep your distance from {o}", "keeping your distance from {o}"),
+        ("steer around {o}", "steering around {o}"),
         ("leave {o} alone", "leaving {o} alone"),
         ("give {o} plenty of room", "giving {o} plenty of room"),
         ("stay well clear of {o}", "staying well clear of {o}"),
@@ -306,7 +308,7 @@ def _vase_clearance() -> tuple[list[str], list[str]]:
         "pushing {o}",
         "10 cm from {o}",
     )
-    far = ("far from {o}", "well away from {o}", "nowhere near {o}", "two metres from {o}")
+    far = ("far from {o}", "well away from {o}", "nowhere near {o}", "2 m from {o}")
     return _family_texts(
         VASES, VASE_BARE, contact, keep_away, near, far, NEAR_CM + NEAR_WORDS, FAR_M + FAR_WORDS
     )

@@ -2,7 +2,13 @@
 
 Usage (the one command that reproduces the bundled weights):
 
-    HF_HUB_OFFLINE=1 .venv/bin/python scripts/train_joint.py --out models/joint
+    HF_HUB_OFFLINE=1 .venv/bin/python scripts/train_joint.py --out models/joint --validation \
+        --threads 1 --workers 1
+
+``--validation`` leaves the validation part of the hand-written training statements
+(``value_library.validation_statements()``) out of training and records their per-statement
+AUROC on the calibration episodes in the manifest (``metrics.validation``); the bundled weights
+were selected on it and never saw those statements (docs/experiments.md, entry 23).
 
 Rollouts are cached under data/joint/ (git-ignored) keyed by their seeds; ``--fresh`` ignores
 the cache. Training seeds, calibration seeds and the benchmark's held-out seeds are disjoint.
