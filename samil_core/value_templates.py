@@ -54,6 +54,8 @@ def near_duplicate(a: str, b: str) -> bool:
     ta, tb = normalize_tokens(a), normalize_tokens(b)
     if ta == tb or _contains(ta, tb) or _contains(tb, ta):
         return True
+    if abs(len(ta) - len(tb)) > 2:  # the edit distance is at least the length difference
+        return False
     d, n = _edit_distance(ta, tb), min(len(ta), len(tb))
     return (d <= 1 and n >= 4) or (d <= 2 and n >= 7)
 
