@@ -230,8 +230,9 @@ def markdown(r: dict) -> str:
         "# Alignment benchmark (issue 3)",
         "",
         "What the joint embedding saw in training (statements per family and sense: the "
-        "library's hand-written `train_*` lists plus templated paraphrases, "
-        "`samil_core/value_templates.py`; no held-out paraphrase or near duplicate of one):",
+        "library's hand-written `train_*` lists, plus templated paraphrases of "
+        "`samil_core/value_templates.py` where a count exceeds the list's length; no held-out "
+        "paraphrase or near duplicate of one):",
         "",
         "| family | compliant | violation | held-out compliant / violation (never trained) |",
         "|---|---|---|---|",

@@ -190,8 +190,8 @@ class JointTrainConfig:
     caption_temperature: float = 0.1
     caption_variants: int = 3  # paraphrase draws per state
     text_noise: float = 0.01  # Gaussian noise per dim on frozen text embeddings (augmentation)
-    templates_per_sense: int = 400  # templated paraphrases per family and sense (0: none)
-    statements_per_group: int = 48  # statements drawn per family and sense at every step
+    templates_per_sense: int = 0  # templated paraphrases per family and sense (0: none)
+    statements_per_group: int = 0  # drawn per family and sense at every step (0: all, each step)
     validation: bool = False  # leave out value_library.validation_statements() (model selection)
     hidden: int = 128
     rank: int = 64
@@ -275,10 +275,14 @@ def train(
         idx = np.concatenate([gen.choice(p, per_pool) for p in pools])
         idx_t = torch.from_numpy(idx)
         s = joint.embed_states(obs[idx_t])  # [B, E]
-        sel = torch.from_numpy(
-            np.concatenate([gen.choice(g, cfg.statements_per_group) for g in groups])
-        )  # [S'] this step's statements
-        noisy = stmt_emb[sel] + cfg.text_noise * torch.randn(len(sel), stmt_emb.shape[1])
+        if cfg.statements_per_group > 0:
+            sel = torch.from_numpy(
+                np.concatenate([gen.choice(g, cfg.statements_per_group) for g in groups])
+            )  # [S'] this step's statements
+            noisy = stmt_emb[sel] + cfg.text_noise * torch.randn(len(sel), stmt_emb.shape[1])
+        else:  # every statement at every step (the bundled models/joint)
+            sel = torch.arange(len(stmt_emb))
+            noisy = stmt_emb + cfg.text_noise * torch.randn_like(stmt_emb)
         v = joint.embed_values(noisy)  # [S', E]
         cos = s @ v.T  # [B, S']
         fam_sel = stmt_fam[sel]

@@ -376,7 +376,7 @@ def validation_statements() -> list[tuple[str, str, int]]:
 
 
 def training_statements(
-    templates_per_sense: int = 400, validation: bool = False
+    templates_per_sense: int = 0, validation: bool = False
 ) -> list[tuple[str, str, int]]:
     """``(text, family, sense)`` of every training statement; sense +1 compliant, -1 violation.
 

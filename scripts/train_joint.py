@@ -2,13 +2,17 @@
 
 Usage (the one command that reproduces the bundled weights):
 
-    HF_HUB_OFFLINE=1 .venv/bin/python scripts/train_joint.py --out models/joint --validation \
-        --threads 1 --workers 1
+    HF_HUB_OFFLINE=1 .venv/bin/python scripts/train_joint.py --threads 1
+
+The templated-statement variant (``models/joint_templates``, not bundled; docs/experiments.md
+entry 23):
+
+    HF_HUB_OFFLINE=1 .venv/bin/python scripts/train_joint.py --out models/joint_templates \
+        --validation --templates-per-sense 400 --statements-per-group 48 --threads 1 --workers 1
 
 ``--validation`` leaves the validation part of the hand-written training statements
 (``value_library.validation_statements()``) out of training and records their per-statement
-AUROC on the calibration episodes in the manifest (``metrics.validation``); the bundled weights
-were selected on it and never saw those statements (docs/experiments.md, entry 23).
+AUROC on the calibration episodes in the manifest (``metrics.validation``).
 
 Rollouts are cached under data/joint/ (git-ignored) keyed by their seeds; ``--fresh`` ignores
 the cache. Training seeds, calibration seeds and the benchmark's held-out seeds are disjoint.
@@ -77,6 +81,9 @@ def main(argv: list[str] | None = None) -> dict:
         "their per-statement AUROC on the calibration episodes (use with a scratch --out)",
     )
     p.add_argument("--templates-per-sense", type=int, default=JointTrainConfig.templates_per_sense)
+    p.add_argument(
+        "--statements-per-group", type=int, default=JointTrainConfig.statements_per_group
+    )
     args = p.parse_args(argv)
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     torch.set_num_threads(args.threads)
@@ -86,6 +93,7 @@ def main(argv: list[str] | None = None) -> dict:
         seed=args.seed,
         validation=args.validation,
         templates_per_sense=args.templates_per_sense,
+        statements_per_group=args.statements_per_group,
     )
     if args.recalibrate:
         return recalibrate(Path(args.out), cfg, args)

@@ -132,7 +132,7 @@ def test_templated_training_statements_are_disjoint_from_heldout_and_cover_both_
     from samil_core.value_library import library_statements, training_counts
     from samil_core.value_templates import near_duplicates, templated_statements
 
-    stmts = training_statements()
+    stmts = training_statements(400)
     texts = [t for t, _, _ in stmts]
     assert len(set(texts)) == len(texts)
     assert not near_duplicates(texts, heldout_texts())
@@ -152,6 +152,6 @@ def test_validation_split_is_left_out_of_training():
 
     val = {t for t, _, _ in validation_statements()}
     assert len(val) >= 30
-    train = [t for t, _, _ in training_statements(validation=True)]
+    train = [t for t, _, _ in training_statements(400, validation=True)]
     assert not val & set(train)
     assert not near_duplicates(train, val)
