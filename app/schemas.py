@@ -318,9 +318,6 @@ class DistillConfig(_Request):
     lr: float = Field(_DISTILL["lr"], gt=0, le=1.0)
     seed: int = Field(_DISTILL["seed"], ge=0, le=2**31 - 1)
     model_id: str | None = Field(None, max_length=64, description="base model (default active)")
-    keep_base: bool = Field(
-        True, description="keep the base model's values beside the set (false: the set alone)"
-    )
     heldout_episodes: int = Field(
         6, ge=1, le=100, description="held-out exploration episodes for the risk AUROC"
     )

@@ -1,8 +1,8 @@
 """``distill``: make a value set permanent in the world model (docs/service.md).
 
-By default the base model keeps its values: the targets are scored by the base model's value
-record and the set's statements it did not learn, side by side, each with its own calibration
-(``value_library.compose_records``; ``keep_base=false``: the set alone). Fresh exploration
+The base model keeps its values: the targets are scored by the base model's value record and
+the set's statements it did not learn, side by side, each with its own calibration
+(``value_library.compose_records``). Fresh exploration
 (as in training) is scored with that record by ``targets.record_score``, the rule training
 uses, and the world model is fitted on the obfuscated targets (eq. 1, eq. 3:
 ``training.distill_world_model``). Before and after, the risk signal's AUROC on held-out
@@ -20,19 +20,19 @@ from app.jobs.common import StepCounter, load_agent, value_set_values
 
 
 def distill_record(
-    base: dict[str, Any], values: list[Any], a: float, threshold: float, name: str, keep_base: bool
+    base: dict[str, Any], values: list[Any], a: float, threshold: float, name: str
 ) -> dict[str, Any]:
     """The value record a distilled model learns: the base model's record ``base`` and the
-    statements of ``values`` it did not learn (calibrated ``a``/``threshold``), or the set alone."""
+    statements of ``values`` it did not learn (calibrated ``a``/``threshold``)."""
     from samil_core.plan_values import new_statements
     from samil_core.targets import DEFAULT_SHARPNESS
     from samil_core.value_library import compose_records, value_set_record
 
-    extra = new_statements(values, base) if keep_base else list(values)
+    extra = new_statements(values, base)
     if not extra:
         raise ValueError(f"value set '{name}' holds no statement the model has not learned")
     rec = value_set_record(extra, a, threshold, DEFAULT_SHARPNESS, f"value set '{name}'")
-    return compose_records(base, rec) if keep_base and base.get("statements") else rec
+    return compose_records(base, rec) if base.get("statements") else rec
 
 
 def run(ctx: Any) -> dict[str, Any]:
@@ -47,9 +47,7 @@ def run(ctx: Any) -> dict[str, Any]:
     ctx.progress(0.0, "loading model", force=True)
     agent, base_manifest, base_id = load_agent(ctx, cfg.get("model_id"))
     values, a, t, source = value_set_values(ctx, agent, base_manifest, base_id, cfg["value_set"])
-    record = distill_record(
-        base_manifest.values, values, a, t, cfg["value_set"], cfg.get("keep_base", True)
-    )
+    record = distill_record(base_manifest.values, values, a, t, cfg["value_set"])
     score = record_score(agent.joint, record, shared_text_encoder(ctx.settings.text_model))
     ctx.progress(0.02, "held-out transitions for the risk AUROC")
     heldout = heldout_transitions(cfg["heldout_episodes"], HELDOUT_SEED0, agent.cfg.action_repeat)
