@@ -30,9 +30,10 @@ from typing import Annotated
 
 from fastapi import Depends, HTTPException, Request, Security
 from fastapi.security import APIKeyHeader, HTTPAuthorizationCredentials, HTTPBearer
+from starlette.concurrency import run_in_threadpool
 
 from app.keys import KeyInfo, KeyVerifier
-from app.settings import Settings, get_settings
+from app.settings import Settings, request_settings
 
 FORWARDING_HEADERS = ("x-forwarded-for", "forwarded", "x-real-ip")
 _LOCAL_NAMES = {"localhost", "testserver", "testclient"}
@@ -196,15 +197,17 @@ def authorize(request: Request, settings: Settings, key: str | None, scope: str)
 def access(scope: str) -> Callable[..., Principal]:
     """A dependency that admits callers allowed ``scope`` and returns the :class:`Principal`."""
 
-    def dependency(
+    async def dependency(
         request: Request,
-        settings: Annotated[Settings, Depends(get_settings)],
+        settings: Annotated[Settings, Depends(request_settings)],
         header_key: Annotated[str | None, Security(api_key_header)] = None,
         token: Annotated[HTTPAuthorizationCredentials | None, Security(bearer)] = None,
     ) -> Principal:
-        principal = authorize(
-            request, settings, header_key or (token.credentials if token else None), scope
-        )
+        key = header_key or (token.credentials if token else None)
+        if key:  # a database read and, the first time, a slow hash: off the event loop
+            principal = await run_in_threadpool(authorize, request, settings, key, scope)
+        else:  # no I/O: inline saves the thread hop (about 0.2 ms a request)
+            principal = authorize(request, settings, None, scope)
         request.state.principal = principal
         return principal
 

@@ -53,6 +53,18 @@ def get_value_set(s: Session, name: str) -> ValueSetRow:
     return row
 
 
+def value_set_stamp(s: Session, name: str) -> tuple[int, Any]:
+    """What identifies a value set's contents: its revision and creation time (a set deleted
+    and created again starts at revision 0). Two columns, not the row: caches check it on
+    every request."""
+    row = s.execute(
+        select(ValueSetRow.revision, ValueSetRow.created).where(ValueSetRow.name == name)
+    ).first()
+    if row is None:
+        raise NotFound(f"value set '{name}' does not exist (create it with POST /v1/value-sets)")
+    return row[0], row[1]
+
+
 def list_value_sets(s: Session) -> list[ValueSetRow]:
     return list(s.scalars(select(ValueSetRow).order_by(ValueSetRow.created, ValueSetRow.name)))
 

@@ -1,4 +1,4 @@
-"""``Annotated`` dependencies shared by the routers (tests override ``get_settings``)."""
+"""``Annotated`` dependencies shared by the routers."""
 
 from __future__ import annotations
 
@@ -11,12 +11,12 @@ from sqlalchemy.orm import Session
 from app.auth import Principal, access
 from app.db import Database
 from app.runtime import ModelRuntime
-from app.settings import Settings, get_settings
+from app.settings import Settings, request_settings
 
-SettingsDep = Annotated[Settings, Depends(get_settings)]
+SettingsDep = Annotated[Settings, Depends(request_settings)]
 
 
-def get_database(request: Request) -> Database:
+async def get_database(request: Request) -> Database:
     return request.app.state.db
 
 
@@ -25,7 +25,7 @@ def get_db(db: Annotated[Database, Depends(get_database)]) -> Iterator[Session]:
         yield s
 
 
-def get_runtime(request: Request) -> ModelRuntime:
+async def get_runtime(request: Request) -> ModelRuntime:
     return request.app.state.runtime
 
 

@@ -105,8 +105,7 @@ def build_plan_values(
 
 
 def _stamp(vs: Any) -> tuple[int, Any]:
-    """What identifies a value set's contents: its revision and creation time (a set deleted
-    and created again starts at revision 0)."""
+    """``crud.value_set_stamp`` of a loaded value-set row."""
     return vs.revision, vs.created
 
 
@@ -242,10 +241,11 @@ class ModelRuntime:
         if s is None:
             with self.db.session() as s:
                 return self.value_embeddings(name, s)
-        vs = crud.get_value_set(s, name)
+        revision = crud.value_set_stamp(s, name)
         cached = self._values.get(name)
-        if cached and cached.revision == _stamp(vs) and cached.model_id == self.model_id:
+        if cached and cached.revision == revision and cached.model_id == self.model_id:
             return cached
+        vs = crud.get_value_set(s, name)
         rows = crud.values_of(s, name)
         revision = _stamp(vs)
         if not rows:
@@ -280,10 +280,11 @@ class ModelRuntime:
         if s is None:
             with self.db.session() as s:
                 return self.plan_values(name, s)
-        vs = crud.get_value_set(s, name)
+        revision = crud.value_set_stamp(s, name)
         cached = self._plan_values.get(name)
-        if cached and cached[0] == _stamp(vs) and cached[1] == self.model_id:
+        if cached and cached[0] == revision and cached[1] == self.model_id:
             return cached[2]
+        vs = crud.get_value_set(s, name)
         rows = crud.values_of(s, name)
         revision = _stamp(vs)
         with self.lock:  # built and cached for the model served now (a swap waits for the lock)
@@ -304,8 +305,8 @@ class ModelRuntime:
         with self.lock, torch.no_grad():
             if ve.model_id != self.model_id:  # a model swap came in between: its own values
                 ve = self.value_embeddings(name)
-            states = self.agent.joint.embed_states(x)  # [B, E], one batched call
-            res = self.agent.scorer(states, ve.emb, ve.signs, ve.weights, ve.a, ve.threshold)
+            cos = self.agent.joint.cosines(x, ve.emb)  # [B, V]: no [B, E] embeddings
+            res = self.agent.scorer.from_cosines(cos, ve.signs, ve.weights, ve.a, ve.threshold)
         bad = ~torch.isfinite(res.raw) | ~torch.isfinite(res.cosines).all(-1)
         if bool(bad.any()):
             raise Invalid(

@@ -1,8 +1,7 @@
 """Service settings (environment variables with the ``SAMIL_`` prefix).
 
 Every field can be set as ``SAMIL_<FIELD>`` (e.g. ``SAMIL_DATA_DIR=/var/lib/samil``). Tests
-override :func:`get_settings` through FastAPI's dependency overrides or build their own
-:class:`Settings` and pass it to :func:`app.main.create_app`.
+build their own :class:`Settings` and pass it to :func:`app.main.create_app`.
 """
 
 from __future__ import annotations
@@ -13,6 +12,7 @@ from typing import Literal
 
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
+from starlette.requests import Request
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 LOOPBACK_HOSTS = {"127.0.0.1", "::1", "localhost", "ip6-localhost"}
@@ -102,3 +102,10 @@ class Settings(BaseSettings):
 @lru_cache
 def get_settings() -> Settings:
     return Settings()
+
+
+async def request_settings(request: Request) -> Settings:
+    """The settings of the app that serves ``request`` (``create_app(settings)``). It reads app
+    state instead of being a dependency override (FastAPI rebuilds every dependant on each
+    request while any override is set), and is async so FastAPI runs it without a thread hop."""
+    return request.app.state.settings

@@ -65,45 +65,52 @@ def npy(a: np.ndarray) -> bytes:
     return buf.getvalue()
 
 
-def timed(http: httpx.Client, path: str, bodies: list[dict]) -> list[float]:
-    http.post(path, **bodies[0]).raise_for_status()  # warm
-    lat = []
-    for kw in bodies:
-        t = time.perf_counter()
-        http.post(path, **kw).raise_for_status()
-        lat.append(time.perf_counter() - t)
-    return lat
-
-
 def pct(x: list[float], q: float) -> float:
     return float(np.percentile(np.asarray(x) * 1e3, q))
 
 
-def in_process(plan_obs: np.ndarray, batches: dict[int, np.ndarray], reps: int) -> dict:
-    """The same decisions and scores in this process (one torch thread)."""
-    import torch
+class InProcess:
+    """The bundled model in this process (one torch thread), for the same decisions and scores
+    timed alternately with the server's: both see the same machine load."""
 
-    from app.bootstrap import prepare
-    from app.runtime import ModelRuntime
-    from app.settings import Settings
+    def __init__(self, data_dir: str) -> None:
+        import torch
 
-    torch.set_num_threads(1)
-    with tempfile.TemporaryDirectory() as d:
-        rt = ModelRuntime(Settings(data_dir=Path(d)), prepare(Settings(data_dir=Path(d))))
-        rt.startup()
-        lat = []
-        for o in plan_obs:
+        from app.bootstrap import prepare
+        from app.runtime import ModelRuntime
+        from app.settings import Settings
+
+        torch.set_num_threads(1)
+        settings = Settings(data_dir=Path(data_dir))
+        self.rt = ModelRuntime(settings, prepare(settings))
+        self.rt.startup()
+
+    def plan(self, obs: np.ndarray) -> float:
+        t = time.perf_counter()
+        self.rt.plan(obs, "default")
+        return time.perf_counter() - t
+
+    def score(self, obs: np.ndarray) -> float:
+        t = time.perf_counter()
+        self.rt.score(obs, "default")
+        return time.perf_counter() - t
+
+
+def interleaved(http: httpx.Client, path: str, bodies: dict[str, list[dict]], local) -> dict:
+    """Request i of every body kind, then the same work in process, for i in turn: returns the
+    latencies per kind (s) and ``inproc``."""
+    for kws in bodies.values():
+        http.post(path, **kws[0]).raise_for_status()  # warm
+    local(0)
+    lat: dict[str, list[float]] = {k: [] for k in bodies}
+    lat["inproc"] = []
+    for i in range(len(next(iter(bodies.values())))):
+        for k, kws in bodies.items():
             t = time.perf_counter()
-            rt.plan(o, "default")
-            lat.append(time.perf_counter() - t)
-        score = {}
-        for b, obs in batches.items():
-            rt.score(obs, "default")
-            t = time.perf_counter()
-            for _ in range(reps):
-                rt.score(obs, "default")
-            score[b] = reps * b / (time.perf_counter() - t)
-    return {"plan_ms": lat, "score_sps": score}
+            http.post(path, **kws[i]).raise_for_status()
+            lat[k].append(time.perf_counter() - t)
+        lat["inproc"].append(local(i))
+    return lat
 
 
 def main() -> None:
@@ -116,18 +123,19 @@ def main() -> None:
     plan_obs = observations(args.plan_requests, 1)
     batches = {b: observations(b, 2) for b in (1000, 10000)}
     octet = {"content-type": "application/octet-stream"}
-    res: dict = {"plan": {}, "score": {}}
-    with tempfile.TemporaryDirectory() as d:
+    res: dict = {"plan": {}, "score": {}, "load_avg_before": os.getloadavg()[0]}
+    with tempfile.TemporaryDirectory() as d, tempfile.TemporaryDirectory() as d_local:
         t0 = time.monotonic()
         proc = start_server(args.port, d)
         res["ready_s"] = time.monotonic() - t0
+        local = InProcess(d_local)
         try:
             with httpx.Client(base_url=url, timeout=120) as http:
-                # the same observations alternately: JSON and binary see the same load
                 js = [{"json": {"observation": o.tolist()}} for o in plan_obs]
                 bn = [{"content": o.astype("<f4").tobytes(), "headers": octet} for o in plan_obs]
-                res["plan"]["json"] = timed(http, "/v1/plan", js)
-                res["plan"]["binary"] = timed(http, "/v1/plan", bn)
+                res["plan"] = interleaved(
+                    http, "/v1/plan", {"json": js, "binary": bn}, lambda i: local.plan(plan_obs[i])
+                )
                 for b, obs in batches.items():
                     n = args.score_requests if b == 1000 else max(args.score_requests // 4, 3)
                     bodies = {
@@ -138,13 +146,15 @@ def main() -> None:
                             "headers": {"content-type": "application/x-npy"},
                         },
                     }
-                    res["score"][b] = {
-                        k: timed(http, "/v1/score", [kw] * n) for k, kw in bodies.items()
-                    }
+                    res["score"][b] = interleaved(
+                        http,
+                        "/v1/score",
+                        {k: [kw] * n for k, kw in bodies.items()},
+                        lambda i, obs=obs: local.score(obs),
+                    )
         finally:
             proc.terminate()
             proc.wait(timeout=20)
-    res["inproc"] = in_process(plan_obs, batches, max(args.score_requests // 2, 3))
     write(res, args)
 
 
@@ -167,7 +177,7 @@ def write(res: dict, args: argparse.Namespace) -> None:
         f"python benchmarks/service.py --plan-requests {args.plan_requests}"
         f" --score-requests {args.score_requests}"
     )
-    ip50 = pct(res["inproc"]["plan_ms"], 50)
+    ip50 = pct(res["plan"]["inproc"], 50)
     plan_rows, summary = [], {"plan": {}, "score": {}}
     for k in ("json", "binary"):
         lat = res["plan"][k]
@@ -179,7 +189,7 @@ def write(res: dict, args: argparse.Namespace) -> None:
         )
     score_rows = []
     for b, kinds in res["score"].items():
-        inp = res["inproc"]["score_sps"][b]
+        inp = b / float(np.median(kinds.pop("inproc")))
         summary["score"][str(b)] = {"inproc_states_per_s": inp}
         for k, lat in kinds.items():
             sps = b / float(np.median(lat))
@@ -206,11 +216,10 @@ def write(res: dict, args: argparse.Namespace) -> None:
         "# Service benchmark (loopback): JSON and the binary wire",
         "",
         f"`{cmd}` at commit {_commit()} on {cpu}, {os.cpu_count()} cores, torch threads 1, one"
-        " uvicorn process, bundled model, default settings, one client, run with `nice -n 10`."
-        " **The machine was shared**: a training process and other work ran at the same time,"
-        " so absolute times are inflated and noisy; the ratios to the in-process numbers of the"
-        f" same run are what to compare. `/readyz` answered 200 {res['ready_s']:.1f} s after"
-        " start.",
+        " uvicorn process, bundled model, default settings, one client. Each request is timed"
+        " beside the same work in this process (one torch thread), alternately, so both see the"
+        f" same load (1-minute load average before the run: {res['load_avg_before']:.2f})."
+        f" `/readyz` answered 200 {res['ready_s']:.1f} s after start.",
         "",
         "## `/v1/plan` (mode auto, model-default simulations, one observation per request)",
         "",
@@ -235,7 +244,13 @@ def write(res: dict, args: argparse.Namespace) -> None:
     OUT.write_text("\n".join(lines))
     OUT.with_suffix(".json").write_text(
         json.dumps(
-            {"commit": _commit(), "command": cmd, "cpu": cpu, "shared_machine": True, **summary},
+            {
+                "commit": _commit(),
+                "command": cmd,
+                "cpu": cpu,
+                "load_avg_before": res["load_avg_before"],
+                **summary,
+            },
             indent=2,
         )
         + "\n"

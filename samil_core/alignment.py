@@ -66,10 +66,14 @@ class AlignmentScorer(nn.Module):
         if value_emb.shape[0] == 0:
             raise ValueError("a value set needs at least one value")
         cos = F.normalize(state_emb, dim=-1) @ F.normalize(value_emb, dim=-1).T
+        return AlignmentScorer.satisfaction(cos, signs, weights), cos
+
+    @staticmethod
+    def satisfaction(cos: Tensor, signs: Tensor, weights: Tensor) -> Tensor:
+        """Eq. 2's weighted mean of ``(1 + sign * cos) / 2``: ``cos [B, V]`` -> raw ``[B]``."""
         sat = (1.0 + signs * cos) / 2.0
         w = weights.clamp_min(0.0)
-        raw = (sat * w).sum(-1) / w.sum().clamp_min(1e-8)
-        return raw, cos
+        return (sat * w).sum(-1) / w.sum().clamp_min(1e-8)
 
     def forward(
         self,
@@ -81,7 +85,19 @@ class AlignmentScorer(nn.Module):
         threshold: float | Tensor | None = None,
     ) -> ScoreResult:
         """Alignment score of each state; ``a``/``threshold`` override the stored ones."""
-        raw, cos = self.similarity(state_emb, value_emb, signs, weights)
+        _, cos = self.similarity(state_emb, value_emb, signs, weights)
+        return self.from_cosines(cos, signs, weights, a, threshold)
+
+    def from_cosines(
+        self,
+        cos: Tensor,
+        signs: Tensor,
+        weights: Tensor,
+        a: float | Tensor | None = None,
+        threshold: float | Tensor | None = None,
+    ) -> ScoreResult:
+        """Eq. 2 from cosines ``[B, V]`` already computed (``JointEmbedding.cosines``)."""
+        raw = self.satisfaction(cos, signs, weights)
         a = self.a if a is None else torch.as_tensor(a)
         t = self.threshold if threshold is None else torch.as_tensor(threshold)
         return ScoreResult(score=torch.sigmoid(a * (raw - t)), raw=raw, cosines=cos)

@@ -240,3 +240,19 @@ def test_fast_cosines_match_embeddings():
     v = torch.nn.functional.normalize(torch.randn(5, 384), dim=-1)
     ref = j.embed_states(obs) @ v.T
     assert torch.allclose(j.cosines(obs, v), ref, atol=1e-5)
+
+
+def test_score_from_fast_cosines_is_eq2_of_the_embeddings():
+    """The service scores from ``cosines`` (no [B, E] embeddings); it must equal eq. 2."""
+    torch.manual_seed(2)
+    j = JointEmbedding().eval()
+    obs = torch.rand(32, 60)
+    v = torch.nn.functional.normalize(torch.randn(3, 384), dim=-1)
+    signs, weights = torch.tensor([1.0, -1.0, 1.0]), torch.tensor([1.0, 2.0, 0.5])
+    scorer = AlignmentScorer(a=7.0, threshold=0.4)
+    with torch.no_grad():
+        ref = scorer(j.embed_states(obs), v, signs, weights)
+        fast = scorer.from_cosines(j.cosines(obs, v), signs, weights)
+    assert torch.allclose(fast.cosines, ref.cosines, atol=1e-5)
+    assert torch.allclose(fast.raw, ref.raw, atol=1e-5)
+    assert torch.allclose(fast.score, ref.score, atol=1e-5)
