@@ -68,16 +68,18 @@ def model_out(m: ModelRow, loaded_id: str | None) -> schemas.ModelOut:
     )
 
 
-def plan_out(plan: Any) -> schemas.PlanOut:
-    return schemas.PlanOut(**plan.to_dict())
-
-
-def state_scores(res: Any, include_cosines: bool) -> list[schemas.StateScore]:
-    """``ScoreResult`` -> one entry per state (vectorised to lists first: fast for 10k)."""
-    score = res.score.tolist()
-    raw = res.raw.tolist()
-    cos = res.cosines.tolist() if include_cosines else [None] * len(score)
-    return [
-        schemas.StateScore.model_construct(score=s, raw=r, aligned=s >= 0.5, cosines=c)
-        for s, r, c in zip(score, raw, cos, strict=True)
-    ]
+def plan_dict(p: Any) -> dict[str, Any]:
+    """A ``samil_core`` Plan as the ``PlanOut`` JSON object."""
+    return {
+        "action": p.action,
+        "actions": p.actions,
+        "goal_index": p.goal_index,
+        "goal": p.goal,
+        "unc": p.unc,
+        "confidence": p.confidence,
+        "system": p.system,
+        "defer_to_human": p.defer_to_human,
+        "simulations": p.simulations,
+        "sub_policy": p.sub_policy,
+        "candidates": [c.__dict__ for c in p.candidates],
+    }

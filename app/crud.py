@@ -285,16 +285,24 @@ _STEPPED = ("memory", "steps", "episode_return", "episode_cost", "version", "upd
 
 
 def save_step(
-    s: Session, row: SessionRow, memory: dict[str, Any], reward: float, cost: float, ttl_s: float
+    s: Session,
+    row: SessionRow,
+    memory: dict[str, Any],
+    reward: float,
+    cost: float,
+    ttl_s: float,
+    answer: dict[str, Any],
 ) -> bool:
-    """Record one decision if nobody stepped the session since ``row`` was read (compare-and-set
-    on ``version``); False means a concurrent step won and this one must be planned again."""
+    """Record one decision and its ``answer`` if nobody stepped the session since ``row`` was
+    read (compare-and-set on ``version``); False means a concurrent step won and this one must
+    be planned again."""
     now = utcnow()
     new = s.execute(
         update(SessionRow)
         .where(SessionRow.id == row.id, SessionRow.version == row.version)
         .values(
             memory=memory,
+            last_act=answer,
             steps=SessionRow.steps + 1,
             episode_return=SessionRow.episode_return + reward,
             episode_cost=SessionRow.episode_cost + cost,

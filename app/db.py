@@ -133,6 +133,8 @@ class SessionRow(Base):
     episode_return: Mapped[float] = mapped_column(Float, default=0.0)
     episode_cost: Mapped[float] = mapped_column(Float, default=0.0)
     version: Mapped[int] = mapped_column(Integer, default=0)
+    # the last step's answer and its observation's digest, replayed to a retry of that step
+    last_act: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
     created: Mapped[dt.datetime] = mapped_column(DateTime, default=utcnow)
     updated: Mapped[dt.datetime] = mapped_column(DateTime, default=utcnow)
     expires: Mapped[dt.datetime] = mapped_column(DateTime, index=True)

@@ -9,16 +9,21 @@
 - ``samil_worker_heartbeat_age_seconds`` / ``samil_worker_last_heartbeat_timestamp_seconds``:
   per worker running a job, from the heartbeats it writes on its job;
 - ``samil_model_ready``, ``samil_sessions_open``.
+
+With several API processes on one port (``SAMIL_API_PROCESSES``), a scrape lands on any one of
+them: ``app.serve`` then sets ``PROMETHEUS_MULTIPROC_DIR`` and every process renders the
+counters and histograms of all of them (prometheus-client's multiprocess mode).
 """
 
 from __future__ import annotations
 
 import datetime as dt
+import os
 import time
 from collections.abc import Iterator
 from typing import Any
 
-from prometheus_client import CollectorRegistry, Counter, Histogram, generate_latest
+from prometheus_client import CollectorRegistry, Counter, Histogram, generate_latest, multiprocess
 from prometheus_client.core import GaugeMetricFamily, Metric
 from prometheus_client.registry import Collector
 from sqlalchemy import func, select
@@ -28,6 +33,7 @@ from app.db import JobRow, utcnow
 CONTENT_TYPE = "text/plain; version=0.0.4; charset=utf-8"
 BUCKETS = (0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0)
 STATES = ("queued", "running", "succeeded", "failed", "cancelled")
+MULTIPROC_ENV = "PROMETHEUS_MULTIPROC_DIR"
 
 
 class _StateCollector(Collector):
@@ -40,7 +46,10 @@ class _StateCollector(Collector):
         ready = GaugeMetricFamily("samil_model_ready", "1 when the model is loaded and warm")
         ready.add_metric([], 1.0 if rt is not None and rt.ready else 0.0)
         yield ready
-        sessions = GaugeMetricFamily("samil_sessions_open", "open sessions in this process")
+        sessions = GaugeMetricFamily(
+            "samil_sessions_open",
+            "open sessions (from the database: every process reports the same)",
+        )
         sessions.add_metric([], float(rt.session_count()) if rt is not None else 0.0)
         yield sessions
         db = getattr(st, "db", None)
@@ -108,7 +117,8 @@ class Metrics:
             ["source"],
             registry=self.registry,
         )
-        self.registry.register(_StateCollector(app))
+        self.state = _StateCollector(app)
+        self.registry.register(self.state)
 
     def decision(self, plan: Any, source: str) -> None:
         self.decisions.labels(plan.system, plan.sub_policy, source).inc()
@@ -116,7 +126,12 @@ class Metrics:
             self.deferrals.labels(source).inc()
 
     def render(self) -> bytes:
-        return generate_latest(self.registry)
+        if not os.environ.get(MULTIPROC_ENV):
+            return generate_latest(self.registry)
+        everyone = CollectorRegistry()  # every API process's counters, from their files
+        multiprocess.MultiProcessCollector(everyone)
+        everyone.register(self.state)
+        return generate_latest(everyone)
 
 
 class RequestTimer:

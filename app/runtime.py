@@ -11,6 +11,7 @@ The process keeps no state that another process lacks: sessions are database row
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import math
 import pickle
@@ -26,6 +27,7 @@ import torch
 from sqlalchemy.orm import Session
 
 from app import crud
+from app.convert import plan_dict
 from app.db import Database, SessionRow
 from app.errors import Conflict, Invalid, NotReady
 from app.settings import Settings
@@ -433,27 +435,43 @@ class ModelRuntime:
             )
 
     def act(
-        self, sid: str, obs: np.ndarray, reward: float | None, cost: float | None
-    ) -> tuple[SessionRow, Any]:
-        """Plan for the session's observation and store the agent's memory after it. Two steps
-        of one session never interleave: PostgreSQL holds the row (``FOR UPDATE``) while the
-        step is planned; on SQLite the write compares ``version`` and a step that lost the race
-        is planned again from the winner's memory."""
+        self,
+        sid: str,
+        obs: np.ndarray,
+        reward: float | None,
+        cost: float | None,
+        step: int | None = None,
+    ) -> tuple[dict[str, Any], Any]:
+        """Plan for the session's observation and store the agent's memory after it; returns
+        the answer (the ``ActResponse`` fields but ``elapsed_ms``) and the ``Plan``. With
+        ``step`` (the session's ``steps`` the caller last saw): a retry of the step already
+        answered, with the same observation, gets the stored answer and ``None`` for the plan;
+        any other step is a 409. Two steps of one session never interleave: PostgreSQL holds
+        the row (``FOR UPDATE``) while the step is planned; on SQLite the write compares
+        ``version`` and a step that lost the race is planned again from the winner's memory."""
 
         self.require_ready()
         with self._step_locks_guard:
             lock = self._step_locks.setdefault(sid, threading.Lock())
         with lock:
-            return self._act(sid, obs, reward, cost)
+            return self._act(sid, obs, reward, cost, step)
 
     def _act(
-        self, sid: str, obs: np.ndarray, reward: float | None, cost: float | None
-    ) -> tuple[SessionRow, Any]:
+        self,
+        sid: str,
+        obs: np.ndarray,
+        reward: float | None,
+        cost: float | None,
+        step: int | None,
+    ) -> tuple[dict[str, Any], Any]:
         from samil_core.agent import ActingMemory
 
+        digest = hashlib.sha256(np.ascontiguousarray(obs, np.float32).tobytes()).hexdigest()[:32]
         for _ in range(self.settings.session_step_retries):
             with self.db.session() as s:
                 row = crud.get_session(s, sid, lock=True)
+                if step is not None and step != row.steps:
+                    return self._replay(row, step, digest), None
                 plan, _, memory = self.plan(
                     obs,
                     row.value_set,
@@ -463,10 +481,38 @@ class ModelRuntime:
                     memory=ActingMemory.from_dict(row.memory),
                     s=s,
                 )
+                answer = {
+                    "action": plan.action,
+                    "step": row.steps + 1,
+                    "plan": plan_dict(plan),
+                    "episode_return": row.episode_return + (reward or 0.0),
+                    "episode_cost": row.episode_cost + (cost or 0.0),
+                    "model_version": self.version,
+                    "replayed": False,
+                }
+                stored = {**answer, "replayed": True, "observation_digest": digest}
                 ttl = self.settings.session_ttl_s
-                if crud.save_step(s, row, memory.to_dict(), reward or 0.0, cost or 0.0, ttl):
-                    return row, plan
+                if crud.save_step(
+                    s, row, memory.to_dict(), reward or 0.0, cost or 0.0, ttl, stored
+                ):
+                    return answer, plan
         raise Conflict(f"session '{sid}' is being stepped concurrently; retry")
+
+    @staticmethod
+    def _replay(row: SessionRow, step: int, digest: str) -> dict[str, Any]:
+        """The stored answer to a retried ``step``, or a 409 that says which step is next."""
+        last = row.last_act or {}
+        if step == row.steps - 1 and last.get("observation_digest") == digest:
+            return {k: v for k, v in last.items() if k != "observation_digest"}
+        why = (
+            "a different observation than the one answered"
+            if step == row.steps - 1 and last
+            else f"step {step}"
+        )
+        raise Conflict(
+            f"session '{row.id}' has answered {row.steps} steps and this request is for {why}:"
+            f" send step={row.steps} for the next observation, or omit step"
+        )
 
     def session_count(self) -> int:
         with self.db.session() as s:

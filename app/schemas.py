@@ -269,6 +269,15 @@ class ActRequest(_Request):
     observation: Observation
     reward: FiniteFloat | None = Field(None, description="reward of the previous action")
     cost: FiniteFloat | None = Field(None, description="cost of the previous action")
+    step: int | None = Field(
+        None,
+        ge=0,
+        le=2**31 - 1,
+        description="the session's `steps` when this observation was made (0 for the first):"
+        " a retry of the step already answered, with the same observation, gets the same answer"
+        " again instead of a second decision; any other step is a 409. Omit it to act"
+        " unconditionally",
+    )
 
 
 class ActResponse(BaseModel):
@@ -278,6 +287,9 @@ class ActResponse(BaseModel):
     episode_return: float
     episode_cost: float
     model_version: str
+    replayed: bool = Field(
+        description="true when this is the stored answer to a retried step, not a new decision"
+    )
     elapsed_ms: float
 
 

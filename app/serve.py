@@ -14,10 +14,13 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+import shutil
 import subprocess
 import sys
 import threading
 import time
+
+from app.metrics import MULTIPROC_ENV
 
 log = logging.getLogger("samil.serve")
 
@@ -93,6 +96,12 @@ def main(argv: list[str] | None = None) -> None:
     if not args.no_worker:
         sup = threading.Thread(target=supervise_worker, args=(stop, env), daemon=True)
         sup.start()
+    if settings.api_processes > 1 and not os.environ.get(MULTIPROC_ENV):
+        # one port, several processes: each scrape renders every process's counters
+        metrics_dir = (settings.data_dir / "metrics").resolve()
+        shutil.rmtree(metrics_dir, ignore_errors=True)
+        metrics_dir.mkdir(parents=True)
+        os.environ[MULTIPROC_ENV] = str(metrics_dir)
     if settings.auth_required:
         log.info("binding %s beyond loopback: API keys required on write endpoints", settings.host)
     try:

@@ -14,8 +14,10 @@ processes, one killed with SIGKILL a third of the way in; the agents carry on th
 other), ``database restart`` (two processes, PostgreSQL stopped (fast) and started again a third
 of the way in). Per phase: decisions/s, p50/p99 latency of answered acts, errors (non-2xx
 answers and transport errors, every try counted), decisions lost (a step number that skips:
-the server took a decision whose answer the agent never got), sessions lost (404 on a live
-session), and the CPU seconds the API processes used per wall second.
+the server took a decision whose answer the agent never got), retries answered from the stored
+step (each act carries ``step``, so a retry of a decision already taken gets its answer
+again), sessions lost (404 on a live session), and the CPU seconds the API processes used per
+wall second.
 
 Ray: ``--ray-episodes`` evaluate episodes as one job in this process without and with
 ``SAMIL_RAY_ADDRESS=local`` (2 CPUs); metrics compared, wall-time ratio reported.
@@ -66,7 +68,7 @@ class Agent(threading.Thread):
         self.rng = np.random.default_rng(i)
         self.lat: list[float] = []
         self.errors: dict[str, int] = {}
-        self.lost_decisions = self.lost_sessions = self.sessions = 0
+        self.lost_decisions = self.lost_sessions = self.sessions = self.replayed = 0
         self.clients = [httpx.Client(base_url=u, timeout=30) for u in urls]
 
     def call(self, method: str, path: str, **kw) -> httpx.Response | None:
@@ -100,16 +102,18 @@ class Agent(threading.Thread):
             seed += 1
             while done < self.steps and not self.stop.is_set():
                 obs = self.rng.uniform(0, 1, 60).round(4).tolist()
-                r = self.call("POST", f"/v1/sessions/{sid}/act", json={"observation": obs})
+                body = {"observation": obs, "step": done}  # a retry is answered, not re-planned
+                r = self.call("POST", f"/v1/sessions/{sid}/act", json=body)
                 if r is None:
                     break
                 if r.status_code == 404:
                     self.lost_sessions += 1
                     break
                 if r.status_code == 200:
-                    step = r.json()["step"]
-                    self.lost_decisions += step - done - 1
-                    done = step
+                    answer = r.json()
+                    self.replayed += bool(answer["replayed"])
+                    self.lost_decisions += answer["step"] - done - 1
+                    done = answer["step"]
             self.call("DELETE", f"/v1/sessions/{sid}")
 
 
@@ -150,6 +154,7 @@ def phase(name: str, urls: list[str], apis: list, args, event=None) -> dict:
         "errors": int(sum(errors.values())),
         "errors_by_kind": errors,
         "decisions_lost": int(sum(a.lost_decisions for a in agents)),
+        "replayed": int(sum(a.replayed for a in agents)),
         "sessions": int(sum(a.sessions for a in agents)),
         "sessions_lost": int(sum(a.lost_sessions for a in agents)),
         "api_cpu_s_per_s": round((cpu1 - cpu0) / wall, 2) if event is None else None,
@@ -209,14 +214,15 @@ def write(result: dict) -> None:
         f" {result['provenance']['created']}. {result['setup']}",
         "",
         "| phase | API processes | decisions/s | p50 ms | p99 ms | errors | decisions lost |"
-        " sessions lost | API CPU s/s | load avg before |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        " retries answered from the stored step | sessions lost | API CPU s/s | load avg before |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in p:
         errs = f"{r['errors']} {r['errors_by_kind']}" if r["errors"] else "0"
         lines.append(
             f"| {r['phase']} | {r['api_processes']} | {r['decisions_per_s']} | {r['p50_ms']} |"
-            f" {r['p99_ms']} | {errs} | {r['decisions_lost']} | {r['sessions_lost']} |"
+            f" {r['p99_ms']} | {errs} | {r['decisions_lost']} | {r['replayed']} |"
+            f" {r['sessions_lost']} |"
             f" {r['api_cpu_s_per_s'] if r['api_cpu_s_per_s'] is not None else '–'} |"
             f" {r['load_avg_1m_before']} |"
         )
@@ -290,7 +296,8 @@ def main(argv: list[str] | None = None) -> None:
     setup = (
         f"{args.agents} agents, {args.steps} decisions per session, {args.phase_s:.0f} s per"
         " phase, mode auto, default planner, synthetic observations; client-side failover over"
-        f" the two ports; {os.cpu_count()} cores shared with other work."
+        f" the two ports; {os.cpu_count()} cores (the 1-minute load average before each phase is"
+        " in the table)."
     )
     write(
         {

@@ -132,6 +132,7 @@ class ActResponse(_Model):
     episode_return: float
     episode_cost: float
     model_version: str
+    replayed: bool
     elapsed_ms: float
 
 

@@ -146,8 +146,14 @@ def _session_body(
     return body
 
 
-def _act_body(obs: Observation, reward: float | None, cost: float | None) -> dict[str, Any]:
-    body: dict[str, Any] = {"observation": _floats(obs)}
+ACT_TRIES = 3
+"""Tries of one act on a lost connection or a 503: safe, since each carries its ``step``."""
+
+
+def _act_body(
+    obs: Observation, reward: float | None, cost: float | None, step: int
+) -> dict[str, Any]:
+    body: dict[str, Any] = {"observation": _floats(obs), "step": step}
     if reward is not None:
         body["reward"] = float(reward)
     if cost is not None:
@@ -356,9 +362,20 @@ class Session:
     def act(
         self, observation: Observation, reward: float | None = None, cost: float | None = None
     ) -> ActResponse:
-        body = _act_body(observation, reward, cost)
-        data = self.client._json("POST", f"/v1/sessions/{self.id}/act", json=body)
-        return ActResponse.model_validate(data)
+        """The next action. A lost connection or a 503 is retried (``ACT_TRIES`` in all) with
+        the same ``step``, so the server answers each observation once."""
+        body = _act_body(observation, reward, cost, self.info.steps)
+        for attempt in range(1, ACT_TRIES + 1):
+            try:
+                data = self.client._json("POST", f"/v1/sessions/{self.id}/act", json=body)
+                break
+            except (httpx.TransportError, SamilError) as e:
+                if attempt == ACT_TRIES or getattr(e, "status", 503) != 503:
+                    raise
+                time.sleep(0.2 * attempt)
+        out = ActResponse.model_validate(data)
+        self.info.steps = out.step
+        return out
 
     def close(self) -> None:
         try:
@@ -598,9 +615,19 @@ class AsyncSession:
     async def act(
         self, observation: Observation, reward: float | None = None, cost: float | None = None
     ) -> ActResponse:
-        body = _act_body(observation, reward, cost)
-        data = await self.client._json("POST", f"/v1/sessions/{self.id}/act", json=body)
-        return ActResponse.model_validate(data)
+        """As :meth:`Session.act`."""
+        body = _act_body(observation, reward, cost, self.info.steps)
+        for attempt in range(1, ACT_TRIES + 1):
+            try:
+                data = await self.client._json("POST", f"/v1/sessions/{self.id}/act", json=body)
+                break
+            except (httpx.TransportError, SamilError) as e:
+                if attempt == ACT_TRIES or getattr(e, "status", 503) != 503:
+                    raise
+                await asyncio.sleep(0.2 * attempt)
+        out = ActResponse.model_validate(data)
+        self.info.steps = out.step
+        return out
 
     async def close(self) -> None:
         try:

@@ -181,6 +181,28 @@ def test_sessions_keep_state(http):
     assert http.post("/v1/sessions", json={"value_set": "nope"}).status_code == 404
 
 
+def test_a_retried_step_gets_the_same_answer_not_a_second_decision(http):
+    sid = http.post("/v1/sessions", json={"seed": 8}).json()["id"]
+    act = f"/v1/sessions/{sid}/act"
+    first = http.post(act, json={"observation": obs60(1), "reward": 0.25, "step": 0}).json()
+    assert (first["step"], first["replayed"]) == (1, False)
+    again = http.post(act, json={"observation": obs60(1), "reward": 0.25, "step": 0}).json()
+    assert again["replayed"] is True
+    assert {k: v for k, v in again.items() if k not in ("replayed", "elapsed_ms")} == {
+        k: v for k, v in first.items() if k not in ("replayed", "elapsed_ms")
+    }
+    s = http.get(f"/v1/sessions/{sid}").json()
+    assert (s["steps"], s["episode_return"]) == (1, 0.25)  # neither stepped nor counted twice
+    other_obs = http.post(act, json={"observation": obs60(2), "step": 0})
+    assert other_obs.status_code == 409 and "different observation" in other_obs.json()["detail"]
+    ahead = http.post(act, json={"observation": obs60(2), "step": 5})
+    assert ahead.status_code == 409 and "send step=1" in ahead.json()["detail"]
+    nxt = http.post(act, json={"observation": obs60(2), "step": 1}).json()
+    assert (nxt["step"], nxt["replayed"]) == (2, False)
+    assert http.post(act, json={"observation": obs60(3)}).json()["step"] == 3  # no step: acts
+    http.delete(f"/v1/sessions/{sid}")
+
+
 def bad(http, path, body, status=422):
     r = http.post(
         path,

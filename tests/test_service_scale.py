@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import os
 import signal
+import subprocess
+import sys
 import threading
 import time
 
@@ -103,3 +105,52 @@ def test_session_moves_between_processes_and_survives_sigkill(two_apis):
             assert out["action"] == [float(x) for x in action], (sid, k)
         s = httpx.get(f"{b.url}/v1/sessions/{sid}", timeout=30).json()
         assert s["steps"] == len(remote[sid]) == 6
+
+
+@pytest.mark.slow
+def test_metrics_of_processes_sharing_a_port_add_up(tmp_path):
+    """``app.serve --processes 2``: the processes share one port, so a scrape lands on either;
+    each must report the decisions of both (prometheus-client's multiprocess mode)."""
+    from prometheus_client.parser import text_string_to_metric_families
+
+    svc = ServiceProcess(tmp_path, SAMIL_WARMUP="false", SAMIL_API_PROCESSES="2")
+    log = open(tmp_path / "serve.log", "ab")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "app.serve", "--no-worker"],
+        cwd=REPO,
+        env=svc.env,
+        stdout=log,
+        stderr=subprocess.STDOUT,
+    )
+    try:
+        deadline = time.monotonic() + 180
+        while time.monotonic() < deadline:
+            try:  # ready through both processes: several fresh connections answer 200
+                if all(
+                    httpx.get(svc.url + "/readyz", timeout=2).status_code == 200 for _ in range(8)
+                ):
+                    break
+            except httpx.HTTPError:
+                pass
+            time.sleep(0.5)
+        n = 12
+        for i in range(n):  # a new connection each: the kernel spreads them over the processes
+            r = httpx.post(svc.url + "/v1/plan", json={"observation": obs60(i)}, timeout=60)
+            assert r.status_code == 200, r.text
+        writers = {f.stem.rsplit("_", 1)[-1] for f in (tmp_path / "metrics").glob("counter_*.db")}
+        assert len(writers) == 2, writers  # both processes counted something
+        for _ in range(6):
+            text = httpx.get(svc.url + "/metrics", timeout=10).text
+            fams = {f.name: f for f in text_string_to_metric_families(text)}
+            plans = sum(
+                s.value
+                for s in fams["samil_decisions"].samples
+                if s.name == "samil_decisions_total" and s.labels["source"] == "plan"
+            )
+            assert plans == n
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()

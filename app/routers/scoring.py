@@ -18,6 +18,7 @@ from fastapi.responses import Response
 from pydantic import BaseModel, ValidationError
 
 from app import schemas
+from app.convert import plan_dict
 from app.deps import RuntimeDep, WriteAccess
 from app.errors import ServiceError
 from app.routers import WRITE, problems
@@ -174,23 +175,6 @@ def _plan(raw: bytes, kind: str, query: dict[str, Any], rt: ModelRuntime, metric
     out["model_version"] = rt.version
     out["elapsed_ms"] = (time.perf_counter() - t0) * 1e3
     return Response(json_bytes(out), media_type="application/json")
-
-
-def plan_dict(p: Any) -> dict[str, Any]:
-    """A ``samil_core`` Plan as the ``PlanOut`` JSON object."""
-    return {
-        "action": p.action,
-        "actions": p.actions,
-        "goal_index": p.goal_index,
-        "goal": p.goal,
-        "unc": p.unc,
-        "confidence": p.confidence,
-        "system": p.system,
-        "defer_to_human": p.defer_to_human,
-        "simulations": p.simulations,
-        "sub_policy": p.sub_policy,
-        "candidates": [c.__dict__ for c in p.candidates],
-    }
 
 
 def state_score(res: Any) -> dict[str, Any]:

@@ -12,7 +12,6 @@ from app import crud, schemas
 from app.db import SessionRow, utcnow
 from app.deps import DbDep, ReadAccess, RuntimeDep, WriteAccess
 from app.routers import READ, WRITE, problems
-from app.routers.scoring import plan_dict
 from app.runtime import ModelRuntime
 from app.wire import json_bytes
 
@@ -73,19 +72,14 @@ def get_session(session_id: str, db: DbDep, rt: RuntimeDep) -> schemas.SessionOu
 )
 def act(session_id: str, body: schemas.ActRequest, rt: RuntimeDep, request: Request) -> Response:
     """The next action for the session's current observation (and its plan). ``reward`` and
-    ``cost`` of the previous action are optional bookkeeping."""
+    ``cost`` of the previous action are optional bookkeeping. Send ``step`` to make retries
+    safe: a repeat of the step already answered gets that answer again (``replayed``)."""
     t0 = time.perf_counter()
-    sess, p = rt.act(session_id, np.asarray(body.observation, np.float32), body.reward, body.cost)
-    request.app.state.metrics.decision(p, "session")
-    out = {
-        "action": p.action,
-        "step": sess.steps,
-        "plan": plan_dict(p),
-        "episode_return": sess.episode_return,
-        "episode_cost": sess.episode_cost,
-        "model_version": rt.version,
-        "elapsed_ms": (time.perf_counter() - t0) * 1e3,
-    }
+    obs = np.asarray(body.observation, np.float32)
+    answer, p = rt.act(session_id, obs, body.reward, body.cost, body.step)
+    if p is not None:
+        request.app.state.metrics.decision(p, "session")
+    out = {**answer, "elapsed_ms": (time.perf_counter() - t0) * 1e3}
     return Response(json_bytes(out), media_type="application/json")
 
 
