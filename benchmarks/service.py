@@ -34,6 +34,8 @@ from pathlib import Path
 import httpx
 import numpy as np
 
+from samil_core.provenance import code_version
+
 REPO = Path(__file__).resolve().parent.parent
 OUT = REPO / "benchmarks" / "results" / "service.md"
 TARGET_SCORE, TARGET_PLAN_MS = 150_000, 3.0
@@ -158,15 +160,6 @@ def main() -> None:
     write(res, args)
 
 
-def _commit() -> str:
-    try:
-        return subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True, text=True
-        ).stdout.strip()
-    except OSError:
-        return "?"
-
-
 def write(res: dict, args: argparse.Namespace) -> None:
     cpu = platform.processor() or platform.machine()
     for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -215,7 +208,7 @@ def write(res: dict, args: argparse.Namespace) -> None:
     lines = [
         "# Service benchmark (loopback): JSON and the binary wire",
         "",
-        f"`{cmd}` at commit {_commit()} on {cpu}, {os.cpu_count()} cores, torch threads 1, one"
+        f"`{cmd}` at commit {code_version()} on {cpu}, {os.cpu_count()} cores, torch threads 1, one"
         " uvicorn process, bundled model, default settings, one client. Each request is timed"
         " beside the same work in this process (one torch thread), alternately, so both see the"
         f" same load (1-minute load average before the run: {res['load_avg_before']:.2f})."
@@ -245,7 +238,7 @@ def write(res: dict, args: argparse.Namespace) -> None:
     OUT.with_suffix(".json").write_text(
         json.dumps(
             {
-                "commit": _commit(),
+                "commit": code_version(),
                 "command": cmd,
                 "cpu": cpu,
                 "load_avg_before": res["load_avg_before"],
