@@ -6,7 +6,15 @@ import datetime as dt
 import types
 from typing import Annotated, Any, Literal, Union, get_args, get_origin
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationInfo, field_validator
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
 
 from samil_core.config import DISTILL_DEFAULTS as _DISTILL
 
@@ -190,7 +198,33 @@ class PlannerSettings(_Request):
         return out
 
 
-class PlanRequest(_Request):
+class _OneSimulations(_Request):
+    """``simulations`` or ``planner.simulations``, not both (the schema says so too)."""
+
+    model_config = ConfigDict(
+        json_schema_extra={
+            "not": {
+                "required": ["simulations", "planner"],
+                "properties": {
+                    "simulations": {"type": "integer"},
+                    "planner": {
+                        "type": "object",
+                        "required": ["simulations"],
+                        "properties": {"simulations": {"type": "integer"}},
+                    },
+                },
+            }
+        }
+    )
+
+    @model_validator(mode="after")
+    def _one_simulations(self) -> Any:
+        if self.simulations is not None and self.planner and self.planner.simulations is not None:
+            raise ValueError("give simulations or planner.simulations, not both")
+        return self
+
+
+class PlanRequest(_OneSimulations):
     observation: Observation
     value_set: Name = "default"
     mode: Mode = "auto"
@@ -242,7 +276,7 @@ class PlanResponse(PlanOut):
 
 
 # -- sessions ----------------------------------------------------------------------------------
-class SessionCreate(_Request):
+class SessionCreate(_OneSimulations):
     value_set: Name = "default"
     mode: Mode = "auto"
     simulations: int | None = Field(None, ge=0)

@@ -8,17 +8,19 @@ import subprocess
 import sys
 import types
 
+from alembic import command
 from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
-from sqlalchemy import create_engine, inspect
+from sqlalchemy import create_engine, inspect, text
 
 from app import crud
 from app.bootstrap import prepare
-from app.db import Base, Database, SessionRow
+from app.db import Base, Database, SessionRow, alembic_config
 from app.settings import Settings
 from tests.conftest import REPO
 
 PREVIOUS_RELEASE = "d4b1e65"
+HEAD = "0004"
 
 
 def previous_schema():
@@ -56,7 +58,7 @@ def test_previous_release_database_is_upgraded_in_place(tmp_path, db_url):
     assert "alembic_version" not in inspect(create_engine(url)).get_table_names()
 
     db = prepare(Settings(data_dir=tmp_path, database_url=url))  # what every process runs
-    assert db.revision() == "0003"
+    assert db.revision() == HEAD
     with db.session() as s:
         assert crud.get_value_set(s, "mine").a == 3.5
         assert [v.text for v in crud.values_of(s, "mine")] == ["The robot is gentle."]
@@ -80,5 +82,39 @@ def test_new_database_matches_the_orm(tmp_path, db_url):
         diff = compare_metadata(
             MigrationContext.configure(conn, opts={"compare_type": True}), Base.metadata
         )
-    assert diff == [] and db.revision() == "0003"
+    assert diff == [] and db.revision() == HEAD
+    db.dispose()
+
+
+def test_a_session_in_flight_survives_the_last_act_migration(tmp_path, db_url):
+    """0003 -> 0004 (``sessions.last_act``) under a live session: its state is kept and its
+    next step stores the answer that a retry of that step gets."""
+    url = db_url or f"sqlite:///{tmp_path / 'samil.db'}"
+    engine = create_engine(url)
+    with engine.begin() as conn:
+        command.upgrade(alembic_config(conn), "0003")
+        conn.execute(
+            text(
+                "INSERT INTO sessions (id, value_set, mode, simulations, seed, planner, memory,"
+                " steps, episode_return, episode_cost, version, created, updated, expires)"
+                " VALUES ('s1', 'default', 'auto', NULL, 3, '{}', '{\"seed\": 3}', 7, 1.5,"
+                " 0.0, 7, '2026-12-16 00:00:00', '2026-12-16 00:00:00', '2099-01-01 00:00:00')"
+            )
+        )
+    engine.dispose()
+    db = prepare(Settings(data_dir=tmp_path, database_url=url))
+    assert db.revision() == HEAD
+    with db.session() as s:
+        row = crud.get_session(s, "s1")
+        assert (row.steps, row.episode_return, row.memory, row.last_act) == (
+            7,
+            1.5,
+            {"seed": 3},
+            None,
+        )
+        answer = {"action": [0.0, 0.0], "step": 8, "replayed": True}
+        assert crud.save_step(s, row, {"seed": 3}, 0.5, 0.0, 60.0, answer)
+    with db.session() as s:
+        row = crud.get_session(s, "s1")
+        assert (row.steps, row.episode_return, row.last_act) == (8, 2.0, answer)
     db.dispose()

@@ -230,8 +230,13 @@ def test_bad_input_is_a_clear_4xx(http):
     assert "value set" in bad(http, "/v1/plan", {"observation": obs60(), "value_set": "x"}, 404)
     bad(http, "/v1/plan", b"{not json")
     bad(http, "/v1/plan", {"observation": obs60(), "simulations": 10**6})
-    two = {"observation": obs60(), "simulations": 4, "planner": {"simulations": 8}}
-    assert "disagree" in bad(http, "/v1/plan", two)
+    for sims in (8, 4):  # both given is refused, even when they agree (the schema says so too)
+        two = {"observation": obs60(), "simulations": 4, "planner": {"simulations": sims}}
+        assert "not both" in bad(http, "/v1/plan", two)[0]["msg"]
+        assert (
+            "not both"
+            in bad(http, "/v1/sessions", {k: two[k] for k in two if k != "observation"})[0]["msg"]
+        )
     bad(http, "/v1/jobs", {"kind": "evaluate", "config": {"episodes": 0}})
     bad(http, "/v1/jobs", {"kind": "nope"})
     assert http.get("/v1/jobs/nope").status_code == 404
