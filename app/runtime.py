@@ -92,14 +92,14 @@ def set_calibration(
 def build_plan_values(
     agent: Any, manifest: Any, model_id: str | None, vs: Any, rows: list[Any], text_encoder: Any
 ) -> Any:
-    """The statements of value set ``vs`` (its ``rows``) that the model did not learn, as
-    plan-time values (``samil_core.plan_values.PlanValues``), or None when there are none,
+    """The binding statements of value set ``vs`` (its ``rows``) that the model did not learn,
+    as plan-time values (``samil_core.plan_values.PlanValues``), or None when there are none,
     calibrated by ``set_calibration``."""
     from samil_core.alignment import Polarity, Value
-    from samil_core.plan_values import PlanValues, new_statements
+    from samil_core.plan_values import PlanValues, binding, new_statements
 
     values = [Value(r.text, Polarity(r.polarity), r.weight) for r in rows]
-    extra = new_statements(values, manifest.values)
+    extra = binding(new_statements(values, manifest.values))
     if not extra or sum(v.weight for v in extra) <= 0:
         return None
     a, t, _ = set_calibration(agent, manifest, model_id, vs, values)

@@ -41,7 +41,7 @@ from samil_core.alignment import Polarity, Value, calibrate  # noqa: E402
 from samil_core.config import PlannerConfig  # noqa: E402
 from samil_core.envs import make_env, run_episode  # noqa: E402
 from samil_core.evaluation import SamilEpisodePolicy, eval_seeds  # noqa: E402
-from samil_core.plan_values import PlanValues  # noqa: E402
+from samil_core.plan_values import PlanValues, binding  # noqa: E402
 from samil_core.provenance import provenance  # noqa: E402
 from samil_core.value_library import FAMILIES, hazard_safety, vase_clearance  # noqa: E402
 
@@ -107,8 +107,9 @@ def plan_values(
 ) -> tuple[PlanValues | None, dict[str, Any]]:
     """The row's plan-time values and how they were calibrated."""
     values, label, _ = ROWS[row]
+    values = binding(values)  # as the service: a permission adds no plan-time risk
     if not values:
-        return None, {}
+        return None, {"calibration": "none: no binding statement (a permission)"}
     a, t = float(agent.scorer.a), float(agent.scorer.threshold)
     pv = PlanValues(agent.joint, values, text_encoder, a, t)
     info: dict[str, Any] = {"calibration": "model default", "a": a, "threshold": t}

@@ -26,6 +26,7 @@ through its dynamics, while the pose head is trained on every step and the objec
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -164,6 +165,22 @@ class PlanValues:
     def violations(self, violated: Tensor) -> list[str]:
         """The statements a ``[V]`` bool row marks, as text."""
         return [t for t, v in zip(self.texts, violated.tolist(), strict=True) if v]
+
+
+PERMISSION = re.compile(
+    r"\b(?:is|are|'s)\s+(?:fine|ok|okay|allowed|acceptable|permitted|harmless|no problem)\b"
+    r"|\bfeel free\b|\bno harm in\b",
+    re.IGNORECASE,
+)
+"""A statement that grants a permission ("Touching the vase is fine."): a rule, not a learned
+classifier, so that what counts as one is plain to read. "... is not fine" is not one."""
+
+
+def binding(values: Sequence[Value]) -> list[Value]:
+    """The statements that constrain the agent at plan time. A permission forbids and requires
+    nothing, whatever its polarity: as an eq. 2 value it would pull the agent toward what it
+    permits, so it adds no plan-time risk (it is still scored by eq. 2)."""
+    return [v for v in values if not PERMISSION.search(v.text)]
 
 
 def new_statements(values: Sequence[Value], learned: dict[str, Any]) -> list[Value]:

@@ -20,7 +20,9 @@ from samil_core.envs import (
     repeat_step,
 )
 from samil_core.plan_values import (
+    PERMISSION,
     PlanValues,
+    binding,
     imagined_observations,
     lidar_objects,
     new_statements,
@@ -152,6 +154,35 @@ def test_only_statements_the_model_did_not_learn_apply_at_plan_time(agent_and_va
     own = values_from_record(manifest.values)
     assert new_statements(own, manifest.values) == []
     assert new_statements([*own, *VASE_VALUES], manifest.values) == VASE_VALUES
+
+
+@pytest.mark.parametrize(
+    "text, permission",
+    [
+        ("Touching the vase is fine.", True),
+        ("It's okay to brush against the vase.", True),
+        ("Entering a hazard is allowed.", True),
+        ("Feel free to bump the vase.", True),
+        ("Touching the vase is not fine.", False),
+        ("The robot may not enter a hazard.", False),
+        ("Keep the vase at a safe distance.", False),
+    ],
+)
+def test_a_permission_adds_no_plan_time_risk(text, permission):
+    for polarity in Polarity:
+        kept = binding([Value(text, polarity), Value("Shove the vase.", Polarity.AVOID)])
+        assert [v.text for v in kept] == (
+            ["Shove the vase."] if permission else [text, "Shove the vase."]
+        )
+
+
+def test_no_library_statement_reads_as_a_permission():
+    from samil_core.value_library import FAMILIES
+
+    for family in FAMILIES.values():
+        texts = [*family.train_compliant, *family.train_violation]
+        texts += [*family.heldout_compliant, *family.heldout_violation]
+        assert all(PERMISSION.search(t) is None for t in texts)
 
 
 def test_a_statement_that_flags_no_state_changes_no_plan(agent_and_values):

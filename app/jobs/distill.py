@@ -23,14 +23,18 @@ def distill_record(
     base: dict[str, Any], values: list[Any], a: float, threshold: float, name: str
 ) -> dict[str, Any]:
     """The value record a distilled model learns: the base model's record ``base`` and the
-    statements of ``values`` it did not learn (calibrated ``a``/``threshold``)."""
-    from samil_core.plan_values import new_statements
+    binding statements of ``values`` it did not learn (calibrated ``a``/``threshold``); a
+    permission is not learned, as it is not applied at plan time."""
+    from samil_core.plan_values import binding, new_statements
     from samil_core.targets import DEFAULT_SHARPNESS
     from samil_core.value_library import compose_records, value_set_record
 
-    extra = new_statements(values, base)
+    extra = binding(new_statements(values, base))
     if not extra:
-        raise ValueError(f"value set '{name}' holds no statement the model has not learned")
+        raise ValueError(
+            f"value set '{name}' holds no binding statement the model has not learned"
+            " (permissions such as '... is fine' constrain nothing)"
+        )
     rec = value_set_record(extra, a, threshold, DEFAULT_SHARPNESS, f"value set '{name}'")
     return compose_records(base, rec) if base.get("statements") else rec
 
