@@ -15,26 +15,15 @@ import argparse
 import logging
 import os
 import shutil
+import signal
 import subprocess
-import sys
 import threading
 import time
 
 from app.metrics import MULTIPROC_ENV
+from app.orphans import guarded
 
 log = logging.getLogger("samil.serve")
-
-
-def _term_with_parent() -> None:
-    """Child pre-exec (Linux): SIGTERM the worker when the launcher dies, however it dies
-    (uvicorn re-raises SIGTERM/SIGINT after its graceful shutdown, skipping ``finally``)."""
-    try:
-        import ctypes
-        import signal
-
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except OSError:
-        pass
 
 
 def supervise_worker(stop: threading.Event, env: dict[str, str]) -> None:
@@ -45,9 +34,9 @@ def supervise_worker(stop: threading.Event, env: dict[str, str]) -> None:
             if proc is None or proc.poll() is not None:
                 if proc is not None:
                     log.warning("worker exited with %s; restarting", proc.returncode)
-                proc = subprocess.Popen(
-                    [sys.executable, "-m", "app.worker"], env=env, preexec_fn=_term_with_parent
-                )
+                # SIGTERM when the launcher dies, however it dies (uvicorn re-raises SIGTERM/SIGINT
+                # after its graceful shutdown, skipping ``finally``)
+                proc = subprocess.Popen(guarded(["-m", "app.worker"], signal.SIGTERM), env=env)
             stop.wait(1.0)
     finally:
         if proc is not None and proc.poll() is None:

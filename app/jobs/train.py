@@ -14,10 +14,11 @@ import os
 import re
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 from typing import Any
+
+from app.orphans import guarded
 
 BAR = re.compile(r"^(?P<desc>[\w ]+?):\s+\d+%.*?\|\s*(?P<n>\d+)/(?P<total>\d+) \[")
 CHILD = (
@@ -27,16 +28,6 @@ CHILD = (
     "m = train(args); print('SAMIL_RESULT ' + json.dumps({k: v for k, v in m.items()"
     " if not isinstance(v, list)}, default=float), flush=True)"
 )
-
-
-def _die_with_parent() -> None:  # runs in the child before exec (Linux)
-    try:
-        import ctypes
-
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-    except OSError:
-        pass
-    os.setsid()
 
 
 def train_kwargs(cfg: dict[str, Any], out: Path) -> dict[str, Any]:
@@ -62,12 +53,12 @@ class LocalCommand:
     def __init__(self, args: list[str], env: dict[str, str], cwd: str, log_path: str) -> None:
         with open(log_path, "wb") as logf:
             self.proc = subprocess.Popen(
-                [sys.executable, *args],
+                guarded(args, signal.SIGKILL),  # killed with this process, however it dies
                 stdout=logf,
                 stderr=subprocess.STDOUT,
                 env={**os.environ, **env},
                 cwd=cwd,
-                preexec_fn=_die_with_parent,
+                start_new_session=True,
             )
 
     def poll(self) -> int | None:
