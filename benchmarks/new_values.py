@@ -261,6 +261,7 @@ def main() -> None:
     torch.set_num_threads(1)
     from samil_core.text_encoder import shared_text_encoder
 
+    Path(a.out).mkdir(parents=True, exist_ok=True)  # before the hour of episodes, not after
     text = shared_text_encoder()
     rows = ["reference", *[r for r in a.rows if r != "reference"]]
     seeds = eval_seeds(a.episodes, a.seed0)
