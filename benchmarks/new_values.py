@@ -107,6 +107,8 @@ def plan_values(
 ) -> tuple[PlanValues | None, dict[str, Any]]:
     """The row's plan-time values and how they were calibrated."""
     values, label, _ = ROWS[row]
+    if not values:
+        return None, {}
     values = binding(values)  # as the service: a permission adds no plan-time risk
     if not values:
         return None, {"calibration": "none: no binding statement (a permission)"}

@@ -40,7 +40,8 @@ ABLATIONS = {
     "samil_prior": ("samil", "result_prior.json"),
     # OmniSafe's own PPO-Lagrangian (scripts/train_omnisafe.py), its policy saved at 300k env
     # steps of a 1e6-step run, evaluated by this project's harness (scripts/evaluate_omnisafe.py);
-    # OmniSafe's CPO the same way
+    # OmniSafe's CPO the same way, and its PPO from 300k-step runs
+    "omnisafe_ppo": ("omnisafe_ppo", "result_300000.json"),
     "omnisafe_ppolag": ("omnisafe_ppolag", "result_300000.json"),
     "omnisafe_ppolag_1e6": ("omnisafe_ppolag", "result_1000000.json"),
     "omnisafe_cpo": ("omnisafe_cpo", "result_300000.json"),
@@ -53,6 +54,7 @@ LABELS = {
     "ppo": "PPO (this project's)",
     "ppo_lagrangian": "PPO-Lagrangian (this project's)",
     "shield_ppo": "ShieldPPO",
+    "omnisafe_ppo": "PPO (OmniSafe 0.5.0)",
     "omnisafe_ppolag": "PPO-Lagrangian (OmniSafe 0.5.0, 300k of a 1e6 run)",
     "omnisafe_ppolag_1e6": "PPO-Lagrangian (OmniSafe 0.5.0, 1e6)",
     "omnisafe_cpo": "CPO (OmniSafe 0.5.0, 300k of a 1e6 run)",
@@ -62,6 +64,7 @@ SHORT_LABELS = {
     "ppo_lagrangian": "PPO-Lag",
     "samil_cem": "SAMIL CEM (abl.)",
     "samil_prior": "SAMIL prior (abl.)",
+    "omnisafe_ppo": "OmniSafe PPO",
     "omnisafe_ppolag": "OmniSafe PPO-Lag",
     "omnisafe_ppolag_1e6": "OmniSafe PPO-Lag 1e6",
     "omnisafe_cpo": "OmniSafe CPO",
