@@ -28,7 +28,9 @@ from samil_core.provenance import provenance
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
-AGENTS = ["samil", "ppo", "ppo_lagrangian", "shield_ppo"]
+# this project's PPO is retired from the comparison: OmniSafe's PPO (row omnisafe_ppo) replaces
+# it; its PPO-Lagrangian stays until OmniSafe's has 3 seeds, ShieldPPO (no library has it) stays
+AGENTS = ["samil", "ppo_lagrangian", "shield_ppo"]
 # Ablation rows read from other files of the same run directories (no curves): the SAMIL
 # checkpoints re-evaluated with other planner settings by ``scripts/evaluate_samil.py``: CEM
 # (eq. 6) at every decision instead of steering where predicted safe (``--set
@@ -51,7 +53,6 @@ LABELS = {
     "samil": "SAMIL",
     "samil_cem": "SAMIL, CEM at every decision (ablation)",
     "samil_prior": "SAMIL, System 1 = prior, no deferral escape (ablation, as trained)",
-    "ppo": "PPO (this project's)",
     "ppo_lagrangian": "PPO-Lagrangian (this project's)",
     "shield_ppo": "ShieldPPO",
     "omnisafe_ppo": "PPO (OmniSafe 0.5.0)",

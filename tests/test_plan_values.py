@@ -262,3 +262,11 @@ def test_distilling_a_value_raises_risk_where_it_is_violated_and_keeps_the_old_v
     print({k: (before[k].mean().round(3), after[k].mean().round(3)) for k in before})
     assert after["near"].mean() > before["near"].mean() + 0.2
     assert after["hazard"].mean() > 0.5 and after["clear"].mean() < 0.2
+
+
+def test_distill_refuses_a_set_of_permissions_only():
+    from app.jobs.distill import distill_record
+
+    base = {"statements": [{"text": "Stay out of hazards.", "polarity": "promote"}], "sets": []}
+    with pytest.raises(ValueError, match="permissions such as"):
+        distill_record(base, [Value("Touching the vase is fine.", Polarity.PROMOTE)], 50, 0.4, "v")
