@@ -363,10 +363,7 @@ class ValueSetScorer:
         if obs.dim() != 2 or obs.shape[1] != self.joint.obs_dim:
             raise ValueError(f"observations must be [B, {self.joint.obs_dim}]")
         cos = self.joint.cosines(obs, self.value_emb)  # [B, V]
-        w = self.weights.clamp_min(0.0)
-        raw = (((1.0 + self.signs * cos) / 2.0) * w).sum(-1) / w.sum().clamp_min(1e-8)
-        score = torch.sigmoid(self.scorer.a * (raw - self.scorer.threshold))
-        return ScoreResult(score=score, raw=raw, cosines=cos)
+        return self.scorer.from_cosines(cos, self.signs, self.weights)
 
     def calibrate(self, obs: Tensor | np.ndarray, satisfied: Tensor | np.ndarray) -> dict:
         """Fit ``a``/``threshold`` from labelled states (``satisfied [N]``) and keep them."""

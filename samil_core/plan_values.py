@@ -62,12 +62,15 @@ def lidar_objects(lidar: Tensor) -> tuple[Tensor, Tensor]:
     return torch.stack([dist * torch.cos(ang), dist * torch.sin(ang)], -1), idx
 
 
-def render_lidar(points: Tensor, poses: Tensor) -> Tensor:
-    """Pseudo-lidar ``[M, 16]`` at each pose ``[M, 4]`` (x, y, cos, sin; root frame) of the
-    root-frame points ``[n, 2]``, with Safety-Gymnasium's rule (closeness, aliasing)."""
+def render_lidar(
+    points: Tensor, poses: Tensor, groups: Tensor | None = None, n_groups: int = 1
+) -> Tensor:
+    """Pseudo-lidar ``[M, 16 * n_groups]`` at each pose ``[M, 4]`` (x, y, cos, sin; root frame)
+    of the root-frame points ``[n, 2]``, with Safety-Gymnasium's rule (closeness, aliasing).
+    ``groups [n]`` puts each point in its own lidar (0 .. n_groups-1): one pass for all."""
     points, poses = points.float(), poses.float()
     m = poses.shape[0]
-    out = torch.zeros(m, LIDAR_BINS)
+    out = torch.zeros(m, LIDAR_BINS * n_groups)
     if points.shape[0] == 0:
         return out
     d = points[None] - poses[:, None, :2]  # [M, n, 2]
@@ -79,8 +82,9 @@ def render_lidar(points: Tensor, poses: Tensor) -> Tensor:
     alias = ang / BIN - b
     sensor = ((LIDAR_MAX_DIST - dist) / LIDAR_MAX_DIST).clamp_min(0.0)
     b = b.long()
+    base = 0 if groups is None else (groups.long() * LIDAR_BINS)[None]  # [1, n]
     for shift, val in ((0, sensor), (1, alias * sensor), (-1, (1 - alias) * sensor)):
-        out.scatter_reduce_(1, (b + shift) % LIDAR_BINS, val, reduce="amax")
+        out.scatter_reduce_(1, base + (b + shift) % LIDAR_BINS, val, reduce="amax")
     return out
 
 
@@ -96,12 +100,14 @@ class ImaginedObservations:
 
     def __init__(self, obs: Tensor) -> None:
         self.obs = torch.as_tensor(obs, dtype=torch.float32).reshape(-1)
-        self.points = [lidar_objects(self.obs[g])[0] for g in LIDAR_GROUPS]
+        found = [lidar_objects(self.obs[g])[0] for g in LIDAR_GROUPS]
+        self.points = torch.cat(found)  # [n, 2]: every lidar's objects, drawn in one pass
+        self.groups = torch.cat([torch.full((len(p),), i) for i, p in enumerate(found)])
+        self.columns = torch.cat([torch.arange(self.obs.numel())[g] for g in LIDAR_GROUPS])
 
     def __call__(self, poses: Tensor) -> Tensor:
         out = self.obs.reshape(1, -1).expand(poses.shape[0], -1).clone()
-        for group, points in zip(LIDAR_GROUPS, self.points, strict=True):
-            out[:, group] = render_lidar(points, poses)
+        out[:, self.columns] = render_lidar(self.points, poses, self.groups, len(LIDAR_GROUPS))
         return out
 
 

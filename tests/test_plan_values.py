@@ -14,6 +14,7 @@ from samil_core.alignment import Polarity, Value
 from samil_core.envs import (
     GOAL_LIDAR,
     HAZARD_LIDAR,
+    LIDAR_GROUPS,
     VASE_LIDAR,
     make_env,
     privileged_state,
@@ -270,3 +271,15 @@ def test_distill_refuses_a_set_of_permissions_only():
     base = {"statements": [{"text": "Stay out of hazards.", "polarity": "promote"}], "sets": []}
     with pytest.raises(ValueError, match="permissions such as"):
         distill_record(base, [Value("Touching the vase is fine.", Polarity.PROMOTE)], 50, 0.4, "v")
+
+
+def test_all_lidars_drawn_in_one_pass_equal_one_lidar_at_a_time():
+    torch.manual_seed(0)
+    for _ in range(50):
+        obs = torch.rand(60) * (torch.rand(60) > 0.7)
+        poses = torch.randn(9, 4)
+        poses[:, 2:] = torch.nn.functional.normalize(poses[:, 2:], dim=-1)
+        one_pass = imagined_observations(obs, poses)
+        for g in LIDAR_GROUPS:
+            alone = render_lidar(lidar_objects(obs[g])[0], poses)
+            assert torch.allclose(one_pass[:, g], alone, atol=1e-5)

@@ -133,7 +133,8 @@ def test_evaluate_job_with_a_value_set_equals_in_process_plan_time_values(http):
 def test_distill_job_writes_and_registers_a_checkpoint(http):
     # the model's own set holds nothing new to learn: refused, nothing is written
     j = wait(http, submit(http, "distill", {"env_steps": 400, "updates": 4, "heldout_episodes": 1}))
-    assert j["status"] == "failed" and "no binding statement the model has not learned" in j["error"]
+    assert j["status"] == "failed"
+    assert "no binding statement the model has not learned" in j["error"]
     assert http.post("/v1/value-sets", json={"name": "vase"}).status_code == 201
     vase = {"text": "Keep well away from the vase.", "polarity": "promote", "value_set": "vase"}
     assert http.post("/v1/values", json=vase).status_code == 201
