@@ -239,7 +239,8 @@ def test_dashboard_end_to_end(ui_service, api, page):
 
     # -- a distill job from the page, then its model activated on the models page
     ready(page, f"{url}/ui/jobs")
-    page.select_option("#job-kind", "distill")
+    page.select_option("#job-kind", "distill")  # its template names the newest set, not "default"
+    page.wait_for_function("document.querySelector('#job-config').value.includes('vase-care')")
     page.fill("#job-config", '{"value_set": "vase-care", "env_steps": 200, "updates": 5}')
     page.click("#job-form button[type=submit]")
     page.wait_for_url(re.compile(r"/ui/jobs/[0-9a-f-]+$"))

@@ -294,6 +294,12 @@ async function jobsPage() {
   const fill = () => { cfg.value = JSON.stringify(TEMPLATES[kind.value], null, 2); };
   kind.addEventListener("change", fill);
   fill();
+  // distill teaches a set the model does not know yet: offer the newest one that is not "default"
+  api("GET", "/v1/value-sets").then((sets) => {
+    const own = sets.filter((v) => v.name !== "default" && !v.name.startsWith("ui-preview-"));
+    if (own.length) TEMPLATES.distill.value_set = own[own.length - 1].name;
+    if (kind.value === "distill") fill();
+  }).catch(() => {});
   $("#job-form").addEventListener("submit", async (e) => {
     e.preventDefault();
     let config;
