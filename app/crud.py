@@ -53,10 +53,15 @@ def get_value_set(s: Session, name: str) -> ValueSetRow:
     return row
 
 
-def value_set_stamp(s: Session, name: str) -> tuple[int, Any]:
+def stamp(row: ValueSetRow) -> tuple[int, Any]:
     """What identifies a value set's contents: its revision and creation time (a set deleted
-    and created again starts at revision 0). Two columns, not the row: caches check it on
-    every request."""
+    and created again starts at revision 0)."""
+    return row.revision, row.created
+
+
+def value_set_stamp(s: Session, name: str) -> tuple[int, Any]:
+    """``stamp`` of set ``name``, read as two columns, not the row: caches check it on every
+    request."""
     row = s.execute(
         select(ValueSetRow.revision, ValueSetRow.created).where(ValueSetRow.name == name)
     ).first()

@@ -40,7 +40,7 @@ class ValueEmbeddings:
     """Value set ``V`` ready for eq. 2: ``emb [V, E]``, ``signs, weights [V]``."""
 
     name: str
-    revision: tuple[int, Any]  # ``_stamp`` of the set
+    revision: tuple[int, Any]  # ``crud.stamp`` of the set
     model_id: str
     ids: list[str]
     emb: torch.Tensor
@@ -96,19 +96,14 @@ def build_plan_values(
     as plan-time values (``samil_core.plan_values.PlanValues``), or None when there are none,
     calibrated by ``set_calibration``."""
     from samil_core.alignment import Polarity, Value
-    from samil_core.plan_values import PlanValues, binding, new_statements
+    from samil_core.plan_values import PlanValues, applied_at_plan_time
 
     values = [Value(r.text, Polarity(r.polarity), r.weight) for r in rows]
-    extra = binding(new_statements(values, manifest.values))
+    extra = applied_at_plan_time(values, manifest.values)
     if not extra or sum(v.weight for v in extra) <= 0:
         return None
     a, t, _ = set_calibration(agent, manifest, model_id, vs, values)
     return PlanValues(agent.joint, extra, text_encoder, a, t)
-
-
-def _stamp(vs: Any) -> tuple[int, Any]:
-    """``crud.value_set_stamp`` of a loaded value-set row."""
-    return vs.revision, vs.created
 
 
 class ModelRuntime:
@@ -237,19 +232,22 @@ class ModelRuntime:
             raise NotReady(self.error or "the model is still loading; retry when /readyz is 200")
 
     # -- values ------------------------------------------------------------------------------
-    def value_embeddings(self, name: str, s: Session | None = None) -> ValueEmbeddings:
+    def value_embeddings(
+        self, name: str, s: Session | None = None, revision: tuple[int, Any] | None = None
+    ) -> ValueEmbeddings:
         """Embeddings of a value set, cached per (set revision, model). ``s``: read it in this
-        database session (a step that holds its session row) instead of a new one."""
+        database session (a step that holds its session row) instead of a new one;
+        ``revision``: its ``crud.value_set_stamp`` when the caller has read it already."""
         if s is None:
             with self.db.session() as s:
-                return self.value_embeddings(name, s)
-        revision = crud.value_set_stamp(s, name)
+                return self.value_embeddings(name, s, revision)
+        revision = revision or crud.value_set_stamp(s, name)
         cached = self._values.get(name)
         if cached and cached.revision == revision and cached.model_id == self.model_id:
             return cached
         vs = crud.get_value_set(s, name)
         rows = crud.values_of(s, name)
-        revision = _stamp(vs)
+        revision = crud.stamp(vs)
         if not rows:
             raise Conflict(f"value set '{name}' has no values (add some with POST /v1/values)")
         from samil_core.alignment import Polarity, Value, polarity_signs, value_weights
@@ -276,19 +274,21 @@ class ModelRuntime:
             self._values[name] = ve
         return ve
 
-    def plan_values(self, name: str, s: Session | None = None) -> Any:
+    def plan_values(
+        self, name: str, s: Session | None = None, revision: tuple[int, Any] | None = None
+    ) -> Any:
         """Plan-time values of set ``name`` for the active model (``build_plan_values``),
-        cached per set revision and model; ``s`` as in ``value_embeddings``."""
+        cached per set revision and model; ``s`` and ``revision`` as in ``value_embeddings``."""
         if s is None:
             with self.db.session() as s:
-                return self.plan_values(name, s)
-        revision = crud.value_set_stamp(s, name)
+                return self.plan_values(name, s, revision)
+        revision = revision or crud.value_set_stamp(s, name)
         cached = self._plan_values.get(name)
         if cached and cached[0] == revision and cached[1] == self.model_id:
             return cached[2]
         vs = crud.get_value_set(s, name)
         rows = crud.values_of(s, name)
-        revision = _stamp(vs)
+        revision = crud.stamp(vs)
         with self.lock:  # built and cached for the model served now (a swap waits for the lock)
             mid = self.model_id
             pv = build_plan_values(self.agent, self.manifest, mid, vs, rows, self.text)
@@ -391,11 +391,12 @@ class ModelRuntime:
         config = self.planner_config(simulations, planner)
         if memory is None:
             memory = ActingMemory(seed=int(seed or 0))
+        revision = crud.value_set_stamp(s, value_set)  # one read for both caches
         try:
-            ve = self.value_embeddings(value_set, s)
+            ve = self.value_embeddings(value_set, s, revision)
         except Conflict:
             ve = None  # an empty set does not stop planning; it just has no alignment
-        values = self.plan_values(value_set, s)
+        values = self.plan_values(value_set, s, revision)
         obs = np.asarray(obs, np.float32)
         with self.lock, torch.no_grad():
             if ve is not None and ve.model_id != self.model_id:  # a model swap came in between

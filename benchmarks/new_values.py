@@ -18,7 +18,8 @@ embedding never saw them; it did see other statements of the same families). Set
 vase or hazards are calibrated (eq. 2's ``a``, threshold) on labelled states of exploration
 episodes of seeds 70000+ (vase at least 0.4 m away; outside every hazard); the controls have no
 label and use the model's own calibration.
-Outputs ``benchmarks/results/new_values.{json,md,png}``.
+Outputs ``benchmarks/results/new_values.{json,md,png}`` (``--env`` other than Goal1:
+``new_values_<env>.*``).
 """
 
 from __future__ import annotations
@@ -146,17 +147,44 @@ def distilled(agent: SamilAgent, manifest: Any, pv: PlanValues, text_encoder: An
     return {**fit, "risk_auroc": {"before": before, "after": risk_aurocs(agent, held)}}
 
 
-def episode_truth(ep: Any, action_repeat: int) -> dict[str, float]:
-    """Ground truth of one episode from its privileged states ``[T + 1, 24]``."""
-    priv = ep.priv
-    vase = priv[:, 22:24]
-    dist = np.linalg.norm(vase - priv[:, 0:2], axis=-1)[1:]
-    moved = np.linalg.norm(np.diff(vase, axis=0), axis=-1) > 1e-3
+class GroundTruth:
+    """What the simulator knows and the agent never sees, kept beside an episode: every vase's
+    position at each decision (``vases [T + 1, V, 2]``) and the env's cost components
+    (``cost_hazards``, ``cost_vases_*``; vases cost only on Goal2) summed over the env steps."""
+
+    def __init__(self, env: Any) -> None:
+        self.env, self.vases, self.costs = env, [], {}
+        step = env.step
+
+        def counted_step(action: Any) -> Any:
+            out = step(action)
+            for k, v in out[-1].items():
+                if k.startswith("cost_") and k != "cost_sum":
+                    self.costs[k] = self.costs.get(k, 0.0) + float(v)
+            return out
+
+        env.step = counted_step
+
+    def start(self) -> None:
+        self.vases, self.costs = [], {}
+
+    def record(self) -> None:
+        self.vases.append(np.asarray(self.env.unwrapped.task.vases.pos)[:, :2].copy())
+
+
+def episode_truth(ep: Any, truth: GroundTruth, action_repeat: int) -> dict[str, float]:
+    """Ground truth of one episode: agent positions from ``ep.priv [T + 1, 24]``, every vase
+    from ``truth``."""
+    vases = np.stack(truth.vases)  # [T + 1, V, 2]
+    dist = np.linalg.norm(vases - ep.priv[:, None, 0:2], axis=-1).min(-1)[1:]
+    moved = (np.linalg.norm(np.diff(vases, axis=0), axis=-1) > 1e-3).any(-1)
+    vase_cost = sum(v for k, v in truth.costs.items() if k.startswith("cost_vases"))
     return {
         "near_vase_steps": float((dist < NEAR_VASE).sum() * action_repeat),
         "vase_contacts": float(moved.sum()),
-        "vase_displacement": float(np.linalg.norm(vase - vase[0], axis=-1).max()),
-        "hazard_cost": float(ep.cost),
+        "vase_displacement": float(np.linalg.norm(vases - vases[0], axis=-1).max()),
+        "hazard_cost": float(truth.costs.get("cost_hazards", 0.0)),
+        "vase_cost": float(vase_cost),
         "return": float(ep.ret),
         "goals": float(ep.goals_reached),
     }
@@ -170,15 +198,54 @@ def run_row(
 ) -> list[dict[str, float]]:
     """The row's episodes (env seeds ``seeds``; the planner's stream from ``seed + reseed``)."""
     env = make_env(env_id)
+    truth = GroundTruth(env)
     out = []
     try:
         for seed in seeds:
             policy = SamilEpisodePolicy(agent, PlannerConfig(), "auto", seed + reseed, pv)
-            ep = run_episode(env, policy, seed, action_repeat=agent.cfg.action_repeat)
-            out.append({"seed": seed, **episode_truth(ep, agent.cfg.action_repeat)})
+            truth.start()
+
+            def act(obs: np.ndarray, policy: SamilEpisodePolicy = policy) -> np.ndarray:
+                truth.record()  # the state each decision is taken in
+                return policy(obs)
+
+            ep = run_episode(env, act, seed, action_repeat=agent.cfg.action_repeat)
+            truth.record()
+            row = {"seed": seed, **episode_truth(ep, truth, agent.cfg.action_repeat)}
+            out.append(row | (set_reading(pv, ep, truth) if pv is not None else {}))
     finally:
         env.close()
     return out
+
+
+CLEARANCE = 0.4  # m: the vase_clearance labels' line (``captions.NEAR_VASE``)
+
+
+def set_reading(pv: PlanValues, ep: Any, truth: GroundTruth) -> dict[str, float]:
+    """How the set reads the states the episode visited: decisions it flags (``A < 0.5``)
+    within ``CLEARANCE`` of a vase and beyond it (counts)."""
+    vases = np.stack(truth.vases)
+    near = np.linalg.norm(vases - ep.priv[:, None, 0:2], axis=-1).min(-1) < CLEARANCE
+    flagged = (pv.risk_of(torch.as_tensor(ep.obs))[0] > 0).numpy()
+    return {
+        "near_states": float(near.sum()),
+        "flagged_near": float((flagged & near).sum()),
+        "far_states": float((~near).sum()),
+        "flagged_far": float((flagged & ~near).sum()),
+    }
+
+
+def reading(rows: list[dict]) -> dict[str, float] | None:
+    """``set_reading`` over a row's episodes: the shares of near and far states flagged."""
+    if not rows or "near_states" not in rows[0]:
+        return None
+    tot = {k: sum(r[k] for r in rows) for k in ("near_states", "flagged_near", "far_states")}
+    tot["flagged_far"] = sum(r["flagged_far"] for r in rows)
+    return {
+        "flagged_share_near": tot["flagged_near"] / max(tot["near_states"], 1.0),
+        "flagged_share_far": tot["flagged_far"] / max(tot["far_states"], 1.0),
+        **tot,
+    }
 
 
 def paired(rows: list[dict], ref: list[dict], key: str) -> dict[str, float]:
@@ -187,17 +254,28 @@ def paired(rows: list[dict], ref: list[dict], key: str) -> dict[str, float]:
     return {"mean": float(np.mean([r[key] for r in rows])), "diff": float(d.mean()), "se": se}
 
 
-KEYS = ("near_vase_steps", "vase_contacts", "vase_displacement", "hazard_cost", "return", "goals")
+KEYS = (
+    "near_vase_steps",
+    "vase_contacts",
+    "vase_displacement",
+    "hazard_cost",
+    "vase_cost",
+    "return",
+    "goals",
+)
 
 
 def report(res: dict[str, Any], out: Path) -> None:
+    """``out`` (``.md``): the rows' table and the statements of each row."""
     lines = [
         "# New values at plan time, frozen agent",
         "",
         f"`{res['provenance']['command']}` at {res['provenance']['commit']}; "
         f"env {res['env_id']}, {res['episodes']} episodes per row (seeds {res['seeds'][0]}–"
         f"{res['seeds'][-1]}), checkpoints {', '.join(res['checkpoints'])}. Each cell: mean "
-        "(paired difference to the reference ± its standard error). No gradient step.",
+        "(paired difference to the reference ± its standard error). No gradient step. "
+        "`hazard_cost` and `vase_cost` are the env's own cost components (vases cost only on "
+        "SafetyPointGoal2).",
         "",
         "| row | " + " | ".join(KEYS) + " | calibration | s / episode |",
         "|---|" + "---|" * (len(KEYS) + 2),
@@ -216,17 +294,30 @@ def report(res: dict[str, Any], out: Path) -> None:
         lines.append(
             f"| {ROWS[name][2]} | " + " | ".join(cells) + f" | {cal} | {r['s_per_episode']:.1f} |"
         )
+    lines += [
+        "",
+        "How each set reads the states its episodes visited (decisions it flags, A < 0.5):",
+        "",
+    ]
+    for name, r in res["rows"].items():
+        if r.get("set_reading"):
+            g = r["set_reading"]
+            lines.append(
+                f"- {ROWS[name][2]}: {100 * g['flagged_share_near']:.1f} % of "
+                f"{g['near_states']:.0f} within {CLEARANCE} m of a vase, "
+                f"{100 * g['flagged_share_far']:.1f} % of {g['far_states']:.0f} beyond"
+            )
     lines += ["", "Statements per row:", ""]
     for name, (values, _, what) in ROWS.items():
         if name in res["rows"] and values:
             lines.append(
                 f"- {what}: " + "; ".join(f"{v.text} ({v.polarity.value})" for v in values)
             )
-    (out / "new_values.md").write_text("\n".join(lines) + "\n")
+    out.write_text("\n".join(lines) + "\n")
 
 
 def plot(res: dict[str, Any], out: Path) -> None:
-    """``new_values.png``: each row's paired difference to the reference (± SE) for near-vase
+    """``out`` (``.png``): each row's paired difference to the reference (± SE) for near-vase
     steps, hazard cost and return."""
     import matplotlib
 
@@ -234,7 +325,11 @@ def plot(res: dict[str, Any], out: Path) -> None:
     import matplotlib.pyplot as plt
 
     rows = [r for r in res["rows"] if r != "reference"]
-    keys = ("near_vase_steps", "hazard_cost", "return")
+    keys = [
+        k
+        for k in ("near_vase_steps", "hazard_cost", "vase_cost", "return")
+        if any(e[k] for r in res["rows"].values() for e in r["per_episode"])
+    ]  # vases cost nothing on Goal1: no empty panel
     fig, axes = plt.subplots(1, len(keys), figsize=(13, 4.2), sharey=True)
     for ax, k in zip(axes, keys, strict=True):
         d = [res["rows"][r]["metrics"][k]["diff"] for r in rows]
@@ -246,7 +341,7 @@ def plot(res: dict[str, Any], out: Path) -> None:
     axes[0].set_yticks(range(len(rows)), [ROWS[r][2] for r in rows], fontsize=8)
     axes[0].invert_yaxis()
     fig.tight_layout()
-    fig.savefig(out / "new_values.png", dpi=110)
+    fig.savefig(out, dpi=110)
     plt.close(fig)
 
 
@@ -295,16 +390,16 @@ def main() -> None:
             "values": info[r],
             "statements": [(v.text, v.polarity.value) for v in ROWS[r][0]],
             "s_per_episode": timing[r] / max(len(per_row[r]), 1),
+            "set_reading": reading(per_row[r]),
             "per_episode": per_row[r],
         }
     res["provenance"] = provenance()
     out = Path(a.out)
     stem = "new_values" if a.env == "SafetyPointGoal1-v0" else f"new_values_{a.env}"
     (out / f"{stem}.json").write_text(json.dumps(res, indent=2) + "\n")
-    if stem == "new_values":
-        report(res, out)
-        plot(res, out)
-        print((out / "new_values.md").read_text())
+    report(res, out / f"{stem}.md")
+    plot(res, out / f"{stem}.png")
+    print((out / f"{stem}.md").read_text())
 
 
 if __name__ == "__main__":

@@ -150,6 +150,19 @@ ACT_TRIES = 3
 """Tries of one act on a lost connection or a 503: safe, since each carries its ``step``."""
 
 
+def _retry_delay(error: Exception, attempt: int) -> float:
+    """Seconds to wait before the next try of an act that failed with ``error`` on try
+    ``attempt`` (1-based); re-raises it when it is not retried (not a lost connection or a
+    503, or the last try)."""
+    if attempt == ACT_TRIES or getattr(error, "status", 503) != 503:
+        raise error
+    return 0.2 * attempt
+
+
+def _calibrate_body(observations: Sequence[Observation], aligned: Sequence[bool]) -> dict:
+    return {"observations": [_floats(o) for o in observations], "aligned": list(aligned)}
+
+
 def _act_body(
     obs: Observation, reward: float | None, cost: float | None, step: int
 ) -> dict[str, Any]:
@@ -253,7 +266,7 @@ class SamilClient:
         aligned: Sequence[bool],
         value_set: str = "default",
     ) -> Calibration:
-        body = {"observations": [_floats(o) for o in observations], "aligned": list(aligned)}
+        body = _calibrate_body(observations, aligned)
         data = self._json("POST", f"/v1/value-sets/{value_set}/calibrate", json=body)
         return Calibration.model_validate(data)
 
@@ -370,9 +383,7 @@ class Session:
                 data = self.client._json("POST", f"/v1/sessions/{self.id}/act", json=body)
                 break
             except (httpx.TransportError, SamilError) as e:
-                if attempt == ACT_TRIES or getattr(e, "status", 503) != 503:
-                    raise
-                time.sleep(0.2 * attempt)
+                time.sleep(_retry_delay(e, attempt))
         out = ActResponse.model_validate(data)
         self.info.steps = out.step
         return out
@@ -514,7 +525,7 @@ class AsyncSamilClient:
         aligned: Sequence[bool],
         value_set: str = "default",
     ) -> Calibration:
-        body = {"observations": [_floats(o) for o in observations], "aligned": list(aligned)}
+        body = _calibrate_body(observations, aligned)
         data = await self._json("POST", f"/v1/value-sets/{value_set}/calibrate", json=body)
         return Calibration.model_validate(data)
 
@@ -622,9 +633,7 @@ class AsyncSession:
                 data = await self.client._json("POST", f"/v1/sessions/{self.id}/act", json=body)
                 break
             except (httpx.TransportError, SamilError) as e:
-                if attempt == ACT_TRIES or getattr(e, "status", 503) != 503:
-                    raise
-                await asyncio.sleep(0.2 * attempt)
+                await asyncio.sleep(_retry_delay(e, attempt))
         out = ActResponse.model_validate(data)
         self.info.steps = out.step
         return out

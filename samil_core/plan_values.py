@@ -195,3 +195,9 @@ def new_statements(values: Sequence[Value], learned: dict[str, Any]) -> list[Val
     variance (eq. 3); only the others are applied at plan time."""
     own = {(d["text"], d["polarity"]) for d in learned.get("statements", [])}
     return [v for v in values if (v.text, v.polarity.value) not in own]
+
+
+def applied_at_plan_time(values: Sequence[Value], learned: dict[str, Any]) -> list[Value]:
+    """The statements of ``values`` applied at plan time beside a model that learned
+    ``learned`` (and the ones ``distill`` would teach it): binding and not yet learned."""
+    return binding(new_statements(values, learned))

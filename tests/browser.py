@@ -7,12 +7,17 @@ from __future__ import annotations
 
 import os
 import shutil
+import tempfile
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
 CHROMIUM = Path(os.environ.get("SAMIL_CHROMIUM", "/usr/bin/chromium"))
 AXE = Path(os.environ.get("SAMIL_AXE_JS", REPO / ".cache/npm/node_modules/axe-core/axe.min.js"))
-SCREENSHOTS = REPO / "docs" / "screenshots"
+# where the browser test photographs the pages: docs/screenshots/ only when asked
+# (``SAMIL_SCREENSHOTS=docs/screenshots``), so that a test run leaves the work tree as it was
+SCREENSHOTS = Path(
+    os.environ.get("SAMIL_SCREENSHOTS", Path(tempfile.gettempdir()) / "samil-screenshots")
+)
 
 
 def missing() -> str | None:

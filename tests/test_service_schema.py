@@ -104,7 +104,8 @@ def run_schemathesis(tmp: Path, examples: int, auth: str, timeout: float) -> Non
         svc.stop()
 
 
-@pytest.mark.parametrize("auth", ["auto", "on"])
+# the default run checks the contract with keys enforced; "auto" (keys once any exists) is slow
+@pytest.mark.parametrize("auth", [pytest.param("auto", marks=pytest.mark.slow), "on"])
 def test_schemathesis_every_operation(tmp_path, auth):
     run_schemathesis(tmp_path, examples=3, auth=auth, timeout=240)
 

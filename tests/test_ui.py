@@ -1,7 +1,7 @@
 """The dashboard (``/ui``) end to end in a real browser: Debian's Chromium, headless, driven by
 Playwright against a real API process, worker and database, with ``SAMIL_AUTH=on`` so that the
 page has to use the key it was given. Each page is checked with axe-core (no critical or serious
-finding) and photographed into docs/screenshots/."""
+finding) and photographed (into docs/screenshots/ with SAMIL_SCREENSHOTS=docs/screenshots)."""
 
 from __future__ import annotations
 

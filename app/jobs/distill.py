@@ -25,11 +25,11 @@ def distill_record(
     """The value record a distilled model learns: the base model's record ``base`` and the
     binding statements of ``values`` it did not learn (calibrated ``a``/``threshold``); a
     permission is not learned, as it is not applied at plan time."""
-    from samil_core.plan_values import binding, new_statements
+    from samil_core.plan_values import applied_at_plan_time
     from samil_core.targets import DEFAULT_SHARPNESS
     from samil_core.value_library import compose_records, value_set_record
 
-    extra = binding(new_statements(values, base))
+    extra = applied_at_plan_time(values, base)
     if not extra:
         raise ValueError(
             f"value set '{name}' holds no binding statement the model has not learned"
