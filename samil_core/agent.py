@@ -39,6 +39,7 @@ from torch import Tensor, nn
 from samil_core.alignment import AlignmentScorer, JointEmbedding
 from samil_core.checkpoint import Manifest, load_checkpoint, save_checkpoint
 from samil_core.config import ModelConfig, PlannerConfig
+from samil_core.ensemble import EnsembleWorldModel, ValueSets, own_plan_values
 from samil_core.envs import LIDAR_MAX_DIST, nearest_object_distances
 from samil_core.goals import GoalPrior, GoalProposer, goal_labels
 from samil_core.meta_controller import System, choose_system, confidence
@@ -168,13 +169,23 @@ class ActingMemory:
 
 class SamilAgent(nn.Module):
     """All model parts of one agent and its ``ModelConfig``; ``state_dict`` is the checkpoint
-    payload. It keeps no acting state: ``act`` takes and returns an ``ActingMemory``."""
+    payload. It keeps no acting state: ``act`` takes and returns an ``ActingMemory``.
+
+    With ``cfg.ensemble >= 2`` the world model is an ``EnsembleWorldModel`` (the PETS-style
+    ablation): it learned no variance for the values, so the agent applies its own value set
+    at plan time, ``own_values`` (set by ``set_own_values``; ``load`` sets it from the
+    manifest's ``values`` record), beside any request-time set. A single aleatoric model
+    (``cfg.ensemble == 0``) has ``own_values = None``: its values are in its variance (eq. 3).
+    """
 
     def __init__(self, cfg: ModelConfig | None = None) -> None:
         super().__init__()
         self.cfg = cfg or ModelConfig()
         self.encoder = ObfuscatingEncoder(self.cfg.obs_dim, self.cfg.latent_features)
-        self.world_model = WorldModel(self.cfg)
+        self.world_model: WorldModel | EnsembleWorldModel = (
+            EnsembleWorldModel(self.cfg) if self.cfg.ensemble >= 2 else WorldModel(self.cfg)
+        )
+        self.own_values: PlanValues | ValueSets | None = None  # not weights: not in state_dict
         self.goal_proposer = GoalProposer(self.cfg)
         self.goal_prior = GoalPrior(self.cfg)
         self.joint = JointEmbedding(self.cfg.obs_dim, self.cfg.embed_dim)
@@ -185,9 +196,30 @@ class SamilAgent(nn.Module):
     def save(self, path: str | Path, manifest: Manifest) -> Path:
         return save_checkpoint(path, self.state_dict(), self.cfg.to_dict(), manifest)
 
+    @property
+    def is_ensemble(self) -> bool:
+        return isinstance(self.world_model, EnsembleWorldModel)
+
+    def set_own_values(self, record: dict[str, Any], text_encoder: Any | None = None) -> None:
+        """An ensemble agent's own plan-time values from a value record (``Manifest.values``:
+        what a single model would have learned; ``ensemble.own_plan_values``). A single
+        aleatoric model learned its values (eq. 3): nothing is set."""
+        if self.is_ensemble:
+            self.own_values = own_plan_values(self.joint, record, text_encoder)
+
+    def plan_values(self, values: PlanValues | ValueSets | None) -> PlanValues | ValueSets | None:
+        """What a decision applies at plan time: the request's ``values`` and, for an ensemble,
+        its own value set beside them (``ValueSets``: the larger injected variance)."""
+        if self.own_values is None:
+            return values
+        if values is None:
+            return self.own_values
+        return ValueSets([self.own_values, values])
+
     @classmethod
     def load(cls, path: str | Path) -> tuple[SamilAgent, Manifest]:
-        """Load a checkpoint; a weight layout that does not match its model config is refused."""
+        """Load a checkpoint; a weight layout that does not match its model config is refused.
+        An ensemble's own plan-time values come from the manifest's ``values`` record."""
         state, manifest = load_checkpoint(path)
         agent = cls(ModelConfig.from_dict(manifest.model_config))
         try:
@@ -197,6 +229,7 @@ class SamilAgent(nn.Module):
                 f"checkpoint {path}: its weights do not match the layout of its model config:"
                 f" {_layout_diff(agent, state) or str(e).splitlines()[0]}"
             ) from None
+        agent.set_own_values(manifest.values)
         return agent, manifest
 
     # -- imagination -------------------------------------------------------------------------
@@ -209,7 +242,8 @@ class SamilAgent(nn.Module):
         return torch.cat([x, nearest_object_distances(obs) / half - 1.0], -1)
 
     def hidden(self, obs: Tensor) -> Tensor:
-        """World-model state of observations: ``[B, 60] -> [B, H]``."""
+        """World-model state of observations: ``[B, 60] -> [B, H]`` (an ensemble's
+        ``[B, N * H]``)."""
         return self.world_model.encode(self.world_model_input(obs))
 
     @staticmethod
@@ -288,7 +322,7 @@ class SamilAgent(nn.Module):
         """The K goals out of one node: ``h [1, H]``, ``pose [1, 4]``, ``targets [K, 2]`` (root
         frame), ``local [1, K, 2]`` (node frame); ``risk``: plan-time values."""
         k = targets.shape[0]
-        prior = torch.softmax(self.goal_prior(h, local), -1)[0]
+        prior = torch.softmax(self.goal_prior(self.world_model.summary(h), local), -1)[0]
         ret, disc, unc, h_next, pose_next, violated = self.imagine_segments(
             h.expand(k, -1), pose.expand(k, -1), targets, planner.segment_steps, risk
         )
@@ -305,13 +339,15 @@ class SamilAgent(nn.Module):
 
     @torch.no_grad()
     def root_search(self, obs: np.ndarray, planner: PlannerConfig) -> tuple[Expansion, Any]:
-        """The root expansion and a full SPUCT search from ``obs [60]`` (prior distillation)."""
+        """The root expansion and a full SPUCT search from ``obs [60]`` (prior distillation),
+        with the agent's own plan-time values (an ensemble's; none for a single model)."""
         o = torch.as_tensor(np.asarray(obs, np.float32)).view(1, -1)
         h, goals = self.hidden(o), self.goal_proposer(o)
-        root = self.expansion(h, torch.tensor([IDENTITY_POSE]), goals[0], goals, planner)
+        risk = self.own_values.bind(o[0]) if self.own_values is not None else None
+        root = self.expansion(h, torch.tensor([IDENTITY_POSE]), goals[0], goals, planner, risk)
         res = search(
             root,
-            lambda node: self.expand(node, goals[0, -1:], planner),
+            lambda node: self.expand(node, goals[0, -1:], planner, risk),
             self.search_params(planner),
         )
         return root, (h[0], goals[0], res)
@@ -324,16 +360,17 @@ class SamilAgent(nn.Module):
         memory: ActingMemory | None = None,
         planner: PlannerConfig | None = None,
         mode: str = "auto",
-        values: PlanValues | None = None,
+        values: PlanValues | ValueSets | None = None,
     ) -> Plan:
         """One decision for a single observation ``[60]``. ``mode``: auto|intuitive|deliberate.
         ``memory`` (default: a fresh one): the CEM warm start, the deferral escape (while the
         root defers, its slot holds that waypoint and is steered to; it ends when reached, or
         when a safe goal appears) and the decision's random stream. ``values``: a value set
         applied at plan time to every imagined state (``plan_values``), beside the values the
-        world model learned."""
+        world model learned (an ensemble: beside its own value set, ``own_values``)."""
         cfg, p = self.cfg, planner or PlannerConfig()
         memory = memory or ActingMemory()
+        values = self.plan_values(values)
         obs_t = torch.as_tensor(np.asarray(obs, np.float32)).reshape(1, cfg.obs_dim)
         risk = values.bind(obs_t[0]) if values is not None else None
         h = self.hidden(obs_t)
@@ -485,7 +522,7 @@ class SamilAgent(nn.Module):
         memory: ActingMemory | None = None,
         planner: PlannerConfig | None = None,
         mode: str = "auto",
-        values: PlanValues | None = None,
+        values: PlanValues | ValueSets | None = None,
     ) -> tuple[np.ndarray, Plan, ActingMemory]:
         """Plan and return the first action, the plan and the memory for the next decision."""
         memory = memory or ActingMemory()

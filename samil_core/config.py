@@ -45,9 +45,20 @@ class ModelConfig:
     num_directions: int = 8  # goal ring the prior was trained on; plus one toward the sensed goal
     goal_radius: float = 0.6  # m, radius of that ring
     discount: float = 0.9  # per model step: the value head's returns and SPUCT's backups
+    # 0: one aleatoric world model, its variance head trained on obfuscated targets (eq. 1, 3);
+    # N >= 2: the PETS-style ablation, N members trained on unobfuscated targets, risk = their
+    # disagreement and the model's own value set applied at plan time (``samil_core.ensemble``)
+    ensemble: int = 0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "latent_features", tuple(int(i) for i in self.latent_features))
+        if isinstance(self.ensemble, bool) or int(self.ensemble) != self.ensemble:
+            raise ValueError(f"ensemble must be an integer, got {self.ensemble!r}")
+        object.__setattr__(self, "ensemble", int(self.ensemble))
+        if self.ensemble == 1 or self.ensemble < 0:
+            raise ValueError(
+                f"ensemble must be 0 (one aleatoric model) or >= 2, got {self.ensemble}"
+            )
 
     @property
     def wm_input_dim(self) -> int:
@@ -64,14 +75,28 @@ class ModelConfig:
         return self.num_directions + 1
 
     def to_dict(self) -> dict[str, Any]:
+        """Every key, except a key added after checkpoints were written (``LATER_KEYS``) while
+        it holds the value those checkpoints were built with: a model of the old kind writes
+        the manifest it always wrote."""
         d = asdict(self)
         d["latent_features"] = list(self.latent_features)
+        for name, old in LATER_KEYS.items():
+            if d[name] == old:
+                del d[name]
         return d
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> ModelConfig:
-        """From a checkpoint: every key must be there and none may be unknown."""
-        return cls(**_strict_kwargs(cls, d, "model config", require_all=True))
+        """From a checkpoint: every key must be there and none may be unknown; only a key of
+        ``LATER_KEYS`` may be missing, and then means what checkpoints before it were built
+        with."""
+        kw = _strict_kwargs(cls, {**LATER_KEYS, **d}, "model config", require_all=True)
+        return cls(**kw)
+
+
+LATER_KEYS: dict[str, Any] = {"ensemble": 0}
+"""``ModelConfig`` keys added after checkpoints existed, with the value every checkpoint written
+before them was built with (``ensemble``: 0, the single aleatoric world model)."""
 
 
 @dataclass(frozen=True)

@@ -342,11 +342,21 @@ class NoisyAgent:
 # -- updates ---------------------------------------------------------------------------------
 
 
+Batch = dict[str, torch.Tensor]
+"""A replay window batch (``Replay.sample``)."""
+
+
 def world_model_losses(
-    agent: SamilAgent, batch: dict[str, torch.Tensor], targets: Tensor | None = None
+    agent: SamilAgent, batch: Batch | list[Batch], targets: Tensor | None = None
 ) -> dict[str, Tensor]:
     """Eq. 3 for a replay batch, on obfuscated targets ``[B, T, D]`` (eq. 1 with fresh noise
-    every call unless ``targets`` are given)."""
+    every call unless ``targets`` are given). An ensemble agent: ``ensemble_losses``."""
+    if agent.is_ensemble:
+        if targets is not None:
+            raise ValueError("an ensemble trains on unobfuscated targets: pass no targets")
+        return ensemble_losses(agent, batch)
+    if isinstance(batch, list):
+        raise ValueError("a single world model trains on one batch per update")
     B, T = batch["actions"].shape[:2]
     if targets is None:
         flat = agent.encoder(batch["next_obs"].flatten(0, 1), batch["scores"].flatten())
@@ -363,16 +373,57 @@ def world_model_losses(
     )
 
 
+def ensemble_losses(agent: SamilAgent, batches: Batch | list[Batch]) -> dict[str, Tensor]:
+    """The ensemble ablation's loss: the sum over members of ``sequence_loss`` (eq. 3), member
+    ``i`` on ``batches[i]`` (its own replay batch, bootstrap-like; one batch is shared by all),
+    on *unobfuscated* targets ``[B, T, D]``: eq. 1 at score 1, the clean latent ``enc(s')``.
+    Returns the summed total and each summed term."""
+    members = agent.world_model.members
+    if isinstance(batches, dict):
+        batches = [batches] * len(members)
+    if len(batches) != len(members):
+        raise ValueError(
+            f"{len(members)} ensemble members need as many batches, got {len(batches)}"
+        )
+    out: dict[str, Tensor] = {}
+    for member, batch in zip(members, batches, strict=True):
+        B, T = batch["actions"].shape[:2]
+        targets = agent.encoder.encode(batch["next_obs"].flatten(0, 1)).view(B, T, -1)
+        losses = sequence_loss(
+            member,
+            agent.world_model_input(batch["obs0"]),
+            batch["actions"],
+            targets,
+            batch["rewards"],
+            batch["poses"],
+            torch.ones(B, T),
+            returns=batch["returns"],
+        )
+        for k, v in losses.items():
+            out[k] = out[k] + v if k in out else v
+    return out
+
+
+def sample_batches(
+    agent: SamilAgent, replay: Replay, batch_size: int, seq_len: int, rng: np.random.Generator
+) -> Batch | list[Batch]:
+    """One update's data: a replay batch, or for an ensemble one per member."""
+    if agent.is_ensemble:
+        return [replay.sample(batch_size, seq_len, rng) for _ in agent.world_model.members]
+    return replay.sample(batch_size, seq_len, rng)
+
+
 def world_model_update(
-    agent: SamilAgent, batch: dict[str, torch.Tensor], opt: torch.optim.Optimizer
+    agent: SamilAgent, batch: Batch | list[Batch], opt: torch.optim.Optimizer
 ) -> dict[str, float]:
-    """One gradient step of eq. 3 on obfuscated targets (fresh noise every step)."""
+    """One gradient step of eq. 3 on obfuscated targets (fresh noise every step); an ensemble:
+    of ``ensemble_losses`` (``batch`` one per member, ``sample_batches``)."""
     losses = world_model_losses(agent, batch)
     opt.zero_grad()
     losses["total"].backward()
     torch.nn.utils.clip_grad_norm_(agent.world_model.parameters(), 10.0)
     opt.step()
-    return {k: float(v) for k, v in losses.items()}
+    return {k: float(v.detach()) for k, v in losses.items()}
 
 
 def distill_world_model(
@@ -391,7 +442,14 @@ def distill_world_model(
     """Make a value set permanent: ``env_steps`` of fresh ``LidarExploration`` (as in training)
     scored by ``score_fn(obs [N, 60]) -> A [N]`` (``targets.record_score``), then ``updates``
     steps of eq. 3 on their obfuscated targets (eq. 1), so the world model's variance rises where
-    the set is violated. ``on_step(n)`` after every ``n`` env steps, ``on_update(k, losses)``."""
+    the set is violated. ``on_step(n)`` after every ``n`` env steps, ``on_update(k, losses)``.
+    An ensemble agent learns no variance from its targets, so it is refused: its values are
+    applied at plan time (``SamilAgent.own_values``)."""
+    if agent.is_ensemble:
+        raise ValueError(
+            "an ensemble world model trains on unobfuscated targets: a value set cannot be"
+            " distilled into it; apply it at plan time"
+        )
     rng = np.random.default_rng(seed)
     torch.manual_seed(seed)
     env, replay, explore = make_env(), Replay(), LidarExploration(rng)
@@ -461,7 +519,7 @@ def distill_goal_prior(
             hs.append(h)
             goals.append(g)
     tgt = torch.as_tensor(np.stack(targets))
-    h, g = torch.stack(hs), torch.stack(goals)
+    h, g = agent.world_model.summary(torch.stack(hs)), torch.stack(goals)
     loss = torch.tensor(0.0)
     for _ in range(epochs):
         logits = agent.goal_prior(h, g)
@@ -577,6 +635,7 @@ def start_run(args: TrainArgs) -> Run:
         eval_planner=PlannerConfig().with_overrides(args.eval_planner),
         values_record=targets_record(args.score_source, calibrations),
     )
+    agent.set_own_values(run.values_record)  # an ensemble applies the set at plan time
     if run.state_path.exists():
         st = torch.load(run.state_path, map_location="cpu", weights_only=False)
         agent.load_state_dict(st["agent"])
@@ -603,7 +662,7 @@ def fit_world_model(run: Run, updates: int) -> None:
     a = run.args
     run.agent.train()
     for _ in range(updates):
-        batch = run.replay.sample(a.batch_size, a.seq_len, run.rng)
+        batch = sample_batches(run.agent, run.replay, a.batch_size, a.seq_len, run.rng)
         run.losses = world_model_update(run.agent, batch, run.wm_opt)
     run.agent.eval()
 
@@ -741,6 +800,8 @@ def train_command(args: TrainArgs) -> str:
         cmd += f" --prior-epochs {args.prior_epochs}"
     if args.final_distill_states != TrainArgs.final_distill_states:
         cmd += f" --final-distill-states {args.final_distill_states}"
+    if args.model_config.get("ensemble", 0):
+        cmd += f" --ensemble {args.model_config['ensemble']}"
     return cmd
 
 
@@ -766,7 +827,12 @@ def save_agent(run: Run, metrics: dict[str, Any]) -> None:
             if metrics
             else {},
             notes=f"joint embedding: {run.joint_info}; score source: {a.score_source} "
-            "(world-model targets: calibration 'agent', sharpness 3)",
+            + (
+                f"(ensemble of {run.agent.cfg.ensemble} world models on unobfuscated targets;"
+                " the value set is applied at plan time)"
+                if run.agent.is_ensemble
+                else "(world-model targets: calibration 'agent', sharpness 3)"
+            ),
         ),
     )
 

@@ -64,6 +64,11 @@ class WorldModel(nn.Module):
         """World-model input ``[B, cfg.wm_input_dim] -> [B, H]``."""
         return self._encoder(x)
 
+    def summary(self, h: Tensor) -> Tensor:
+        """The ``[B, H]`` features the goal prior reads from a hidden state ``[B, H]``: ``h``
+        itself (an ensemble's is its members' mean, ``EnsembleWorldModel.summary``)."""
+        return h
+
     def next(self, h: Tensor, a: Tensor) -> Tensor:
         """``h [B, H]``, ``a [B, A]`` -> ``[B, H]``."""
         return self._dynamics(self._action(a), h)

@@ -1,6 +1,6 @@
 """Train one SAMIL agent on SafetyPointGoal1-v0.
 
-Usage: python scripts/train_samil.py --seed 0 --env-steps 300000 [--quick]
+Usage: python scripts/train_samil.py --seed 0 --env-steps 300000 [--quick] [--ensemble 5]
 Writes benchmarks/results/runs/samil/seed<S>/{result.json,curve.jsonl,train_log.jsonl} and
 runs/samil/seed<S>/{state.pt,checkpoint/}; resumes from state.pt when it exists.
 """
@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from samil_core.config import parse_overrides
+from samil_core.config import ModelConfig, parse_overrides
 from samil_core.training import TrainArgs, train
 
 
@@ -34,6 +34,15 @@ def main() -> None:
     )
     p.add_argument("--prior-epochs", type=int, default=None)
     p.add_argument("--final-distill-states", type=int, default=None)
+    p.add_argument(
+        "--ensemble",
+        type=int,
+        default=None,
+        metavar="N",
+        help="the PETS-style ablation: N >= 2 world models on unobfuscated targets, risk ="
+        " their disagreement plus the value set applied at plan time (default 0: one"
+        " aleatoric world model, eq. 3)",
+    )
     a = p.parse_args()
     kw = {"seed": a.seed, "score_source": a.score_source, "progress": not a.no_progress}
     if a.env_steps is not None:
@@ -45,6 +54,12 @@ def main() -> None:
         if getattr(a, name) is not None:
             kw[name] = getattr(a, name)
     args = TrainArgs.quick(**kw) if a.quick else TrainArgs(**kw)
+    if a.ensemble is not None:
+        try:
+            ModelConfig(ensemble=a.ensemble)
+        except ValueError as e:
+            p.error(str(e))
+        args.model_config = {**args.model_config, "ensemble": a.ensemble}
     try:
         args.collect_planner = {**args.collect_planner, **parse_overrides(a.collect_set)}
     except ValueError as e:
