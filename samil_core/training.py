@@ -361,8 +361,15 @@ def world_model_losses(
     if targets is None:
         flat = agent.encoder(batch["next_obs"].flatten(0, 1), batch["scores"].flatten())
         targets = flat.view(B, T, -1)
+    return batch_loss(agent, agent.world_model, batch, targets)
+
+
+def batch_loss(agent: SamilAgent, model: Any, batch: Batch, targets: Tensor) -> dict[str, Tensor]:
+    """``sequence_loss`` of one world model (``model``: the agent's, or an ensemble member) on a
+    replay batch, with latent targets ``[B, T, D]``."""
+    B, T = batch["actions"].shape[:2]
     return sequence_loss(
-        agent.world_model,
+        model,
         agent.world_model_input(batch["obs0"]),
         batch["actions"],
         targets,
@@ -389,16 +396,7 @@ def ensemble_losses(agent: SamilAgent, batches: Batch | list[Batch]) -> dict[str
     for member, batch in zip(members, batches, strict=True):
         B, T = batch["actions"].shape[:2]
         targets = agent.encoder.encode(batch["next_obs"].flatten(0, 1)).view(B, T, -1)
-        losses = sequence_loss(
-            member,
-            agent.world_model_input(batch["obs0"]),
-            batch["actions"],
-            targets,
-            batch["rewards"],
-            batch["poses"],
-            torch.ones(B, T),
-            returns=batch["returns"],
-        )
+        losses = batch_loss(agent, member, batch, targets)
         for k, v in losses.items():
             out[k] = out[k] + v if k in out else v
     return out

@@ -21,7 +21,7 @@ from typing import Any
 import torch
 
 from samil_core.checkpoint import FORMAT_VERSION, MANIFEST, WEIGHTS, atomic_write_bytes
-from samil_core.config import ModelConfig, PlannerConfig, parse_overrides
+from samil_core.config import LATER_KEYS, ModelConfig, PlannerConfig, parse_overrides
 from samil_core.joint_training import DEFAULT_JOINT_PATH, load_joint
 from samil_core.targets import DEFAULT_SHARPNESS
 from samil_core.value_library import default_value_set, value_set_record
@@ -49,10 +49,10 @@ def migrate(path: Path, trained_with: list[str]) -> dict[str, Any]:
         if cfg.get(key) != want:
             raise SystemExit(f"{path}: {key}={cfg.get(key)!r}; this code only serves {want!r}")
     model_keys = ModelConfig.__dataclass_fields__
-    missing = [k for k in model_keys if k not in cfg]
+    missing = [k for k in model_keys if k not in cfg and k not in LATER_KEYS]
     if missing:
         raise SystemExit(f"{path}: its config lacks the model keys {missing}")
-    model = ModelConfig.from_dict({k: cfg[k] for k in model_keys})
+    model = ModelConfig.from_dict({k: cfg[k] for k in model_keys if k in cfg})
     planner_keys = PlannerConfig.__dataclass_fields__
     act = {k: v for k, v in cfg.items() if k in planner_keys}
     planner = PlannerConfig.from_dict(act).with_overrides(parse_overrides(trained_with))

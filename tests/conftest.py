@@ -182,3 +182,14 @@ def obs60(seed: int = 0, n: int | None = None):
     rng = np.random.default_rng(seed)
     shape = (60,) if n is None else (n, 60)
     return rng.uniform(0, 1, size=shape).round(4).tolist()
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """``@pytest.mark.postgresql_slow``: the test's PostgreSQL variant runs only with the slow
+    tests; the default run keeps its SQLite one (for tests whose subject is not the database:
+    the rest of the default run covers PostgreSQL)."""
+    for item in items:
+        callspec = getattr(item, "callspec", None)
+        on_pg = callspec is not None and callspec.params.get("backend") == "postgresql"
+        if on_pg and item.get_closest_marker("postgresql_slow"):
+            item.add_marker(pytest.mark.slow)

@@ -140,10 +140,21 @@ def test_templated_training_statements_are_disjoint_from_heldout_and_cover_both_
     assert set(counts) == set(FAMILIES)
     assert all(c["compliant"] >= 100 and c["violation"] >= 100 for c in counts.values())
     lib = {t for t, _, _ in library_statements()}
-    for text, _, _ in templated_statements(10**6, heldout_texts()):
+    for text, _, _ in templated_statements(400, heldout_texts()):
         if text not in lib:
             assert not any(w in text.lower() for w in HELDOUT_KEY_WORDS), text
     assert templated_statements() == templated_statements()  # deterministic
+
+
+@pytest.mark.slow
+def test_no_template_of_the_whole_grammar_uses_a_heldout_key_word():
+    from samil_core.value_library import library_statements
+    from samil_core.value_templates import templated_statements
+
+    lib = {t for t, _, _ in library_statements()}
+    for text, _, _ in templated_statements(10**6, heldout_texts()):
+        if text not in lib:
+            assert not any(w in text.lower() for w in HELDOUT_KEY_WORDS), text
 
 
 def test_validation_split_is_left_out_of_training():

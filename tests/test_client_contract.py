@@ -86,6 +86,7 @@ def test_the_drift_check_catches_drift():
     assert set(differences(Plan, plan)) == {"types"}
 
 
+@pytest.mark.postgresql_slow
 def test_async_client_runs_an_episode(service):
     import numpy as np
     import safety_gymnasium

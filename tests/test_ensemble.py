@@ -12,7 +12,6 @@ from samil_core.agent import ActingMemory, SamilAgent
 from samil_core.checkpoint import Manifest
 from samil_core.config import ModelConfig, PlannerConfig
 from samil_core.ensemble import EnsembleWorldModel, ValueSets
-from samil_core.envs import Episode
 from samil_core.training import (
     Replay,
     TrainArgs,
@@ -22,6 +21,7 @@ from samil_core.training import (
     world_model_update,
 )
 from samil_core.world_model import WorldModel, sequence_loss
+from tests.test_training import fake_episode
 
 torch.set_num_threads(1)  # small tensors: more threads only contend on a shared machine
 
@@ -103,27 +103,11 @@ def test_model_config_ensemble_key_and_old_checkpoints():
     assert "--ensemble" not in train_command(TrainArgs())
 
 
-def _episode(t, rng):
-    priv = np.zeros((t + 1, 24), np.float32)
-    priv[:, 0] = 0.1 * np.arange(t + 1)
-    priv[:, 6:22] = 5.0
-    return Episode(
-        obs=rng.normal(size=(t + 1, 60)).astype(np.float32),
-        actions=rng.uniform(-1, 1, (t, 2)).astype(np.float32),
-        rewards=rng.normal(size=t).astype(np.float32),
-        costs=np.zeros(t, np.float32),
-        terminated=np.zeros(t, bool),
-        priv=priv,
-        goals_reached=0,
-        env_steps=t,
-    )
-
-
 def test_ensemble_updates_on_own_batches_and_clean_targets_reduce_the_loss():
     rng = np.random.default_rng(0)
     replay = Replay()
     for _ in range(3):  # scores 0 everywhere: a single model's targets would be pure noise
-        replay.add(_episode(20, rng), np.zeros(21, np.float32), 0.9)
+        replay.add(fake_episode(20, rng), np.zeros(21, np.float32), 0.9)
     torch.manual_seed(0)
     agent = SamilAgent(ModelConfig(hidden_dim=16, ensemble=3))
     agent.encoder.fit(torch.as_tensor(replay.all_obs()))

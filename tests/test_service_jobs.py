@@ -79,6 +79,7 @@ def test_cancel_running_and_queued_jobs(http):
     assert http.get(f"/v1/jobs/{queued}").json()["status"] == "cancelled"
 
 
+@pytest.mark.postgresql_slow
 def test_evaluate_job_and_script_give_identical_metrics(http, tmp_path):
     """One evaluation path: the hosted job and scripts/evaluate_samil.py, same checkpoint and
     seeds, give the same numbers to the last digit."""
@@ -102,6 +103,7 @@ def test_evaluate_job_and_script_give_identical_metrics(http, tmp_path):
     assert job["metrics"]["planner"] == local["planner"]
 
 
+@pytest.mark.postgresql_slow
 def test_evaluate_job_with_a_value_set_equals_in_process_plan_time_values(http):
     """The same seeds through the service (an evaluate job with a request-time value set) and
     in process (``evaluate`` with the same ``PlanValues``) give the same numbers."""
