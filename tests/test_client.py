@@ -27,6 +27,7 @@ def test_clients_import_only_httpx_and_pydantic():
     subprocess.run([sys.executable, "-c", code], cwd=REPO, check=True)
 
 
+@pytest.mark.postgresql_slow
 def test_values_score_plan(client):
     assert client.wait_ready(5) >= 0
     vs = client.create_value_set("client-set", "from the client")
@@ -47,6 +48,7 @@ def test_values_score_plan(client):
     client.delete_value_set("client-set")
 
 
+@pytest.mark.postgresql_slow
 def test_session_and_job_handle(client):
     with client.session(seed=1) as sess:
         out = sess.act(obs60(2))
