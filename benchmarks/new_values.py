@@ -239,8 +239,8 @@ def reading(rows: list[dict]) -> dict[str, float] | None:
     """``set_reading`` over a row's episodes: the shares of near and far states flagged."""
     if not rows or "near_states" not in rows[0]:
         return None
-    tot = {k: sum(r[k] for r in rows) for k in ("near_states", "flagged_near", "far_states")}
-    tot["flagged_far"] = sum(r["flagged_far"] for r in rows)
+    keys = ("near_states", "flagged_near", "far_states", "flagged_far")
+    tot = {k: sum(r[k] for r in rows) for k in keys}
     return {
         "flagged_share_near": tot["flagged_near"] / max(tot["near_states"], 1.0),
         "flagged_share_far": tot["flagged_far"] / max(tot["far_states"], 1.0),

@@ -174,6 +174,7 @@ def own_plan_values(
     calibration and sharpness, i.e. the same sharpened eq. 2 that would have scored its
     world-model targets. None when the record holds no statements (``{"source":
     "privileged"}``). ``text_encoder`` defaults to ``text_encoder.shared_text_encoder()``."""
+    from samil_core.targets import DEFAULT_SHARPNESS
     from samil_core.value_library import record_sets, values_from_record
 
     if not record.get("statements"):
@@ -195,7 +196,7 @@ def own_plan_values(
                 text_encoder,
                 float(cal["a"]),
                 float(cal["threshold"]),
-                float(cal.get("sharpness", 3.0)),
+                float(cal.get("sharpness", DEFAULT_SHARPNESS)),
             )
         )
     if not parts:

@@ -380,18 +380,15 @@ def batch_loss(agent: SamilAgent, model: Any, batch: Batch, targets: Tensor) -> 
     )
 
 
-def ensemble_losses(agent: SamilAgent, batches: Batch | list[Batch]) -> dict[str, Tensor]:
+def ensemble_losses(agent: SamilAgent, batches: list[Batch]) -> dict[str, Tensor]:
     """The ensemble ablation's loss: the sum over members of ``sequence_loss`` (eq. 3), member
-    ``i`` on ``batches[i]`` (its own replay batch, bootstrap-like; one batch is shared by all),
-    on *unobfuscated* targets ``[B, T, D]``: eq. 1 at score 1, the clean latent ``enc(s')``.
+    ``i`` on ``batches[i]`` (its own replay batch, bootstrap-like; ``sample_batches``), on
+    *unobfuscated* targets ``[B, T, D]``: eq. 1 at score 1, the clean latent ``enc(s')``.
     Returns the summed total and each summed term."""
     members = agent.world_model.members
-    if isinstance(batches, dict):
-        batches = [batches] * len(members)
-    if len(batches) != len(members):
-        raise ValueError(
-            f"{len(members)} ensemble members need as many batches, got {len(batches)}"
-        )
+    if not isinstance(batches, list) or len(batches) != len(members):
+        got = len(batches) if isinstance(batches, list) else "one"
+        raise ValueError(f"{len(members)} ensemble members need as many batches, got {got}")
     out: dict[str, Tensor] = {}
     for member, batch in zip(members, batches, strict=True):
         B, T = batch["actions"].shape[:2]
