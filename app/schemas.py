@@ -175,6 +175,11 @@ class PlannerSettings(_Request):
     strict: bool | None = Field(None, description="prune unsafe goals (False: the paper's eq. 5)")
     defer_escape: bool | None = None
     segment_steps: int | None = Field(None, ge=1, le=16)
+    steer_gain: float | None = Field(None, ge=0, le=100, description="forward per metre ahead")
+    turn_gain: float | None = Field(None, ge=0, le=100, description="turn per radian of bearing")
+    detour: bool | None = Field(
+        None, description="head along the shortest way around what the values forbid"
+    )
     horizon: int | None = Field(None, ge=1, le=32, description="MPC steps (eq. 6)")
     mpc_samples: int | None = Field(None, ge=1, le=1024)
     mpc_iterations: int | None = Field(None, ge=1, le=10)

@@ -40,12 +40,12 @@ from samil_core.alignment import AlignmentScorer, JointEmbedding
 from samil_core.checkpoint import Manifest, load_checkpoint, save_checkpoint
 from samil_core.config import ModelConfig, PlannerConfig
 from samil_core.ensemble import EnsembleWorldModel, ValueSets, own_plan_values
-from samil_core.envs import LIDAR_MAX_DIST, nearest_object_distances
-from samil_core.goals import GoalPrior, GoalProposer, goal_labels
+from samil_core.envs import GOAL_LIDAR, LIDAR_MAX_DIST, nearest_object_distances
+from samil_core.goals import GoalPrior, GoalProposer, goal_labels, sensed_goal
 from samil_core.meta_controller import System, choose_system, confidence
 from samil_core.mpc import cem
 from samil_core.obfuscation import ObfuscatingEncoder
-from samil_core.plan_values import PlanValues, RiskFn
+from samil_core.plan_values import PlanValues, RiskFn, detour_waypoint, line_blocked
 from samil_core.spuct import Expansion, SearchParams, prune_mask, search
 from samil_core.world_model import WorldModel
 
@@ -53,16 +53,17 @@ IDENTITY_POSE = (0.0, 0.0, 1.0, 0.0)
 ESCAPE_REACHED = 0.15  # m: a deferral escape waypoint this close counts as reached
 
 
-def steer(pose: Tensor, target: Tensor) -> Tensor:
+def steer(pose: Tensor, target: Tensor, gain: float, turn_gain: float) -> Tensor:
     """Proportional steering toward a waypoint. ``pose [B, 4]`` (x, y, cos, sin) and
-    ``target [B, 2]`` in the same frame -> actions ``[B, 2]`` (forward, turn) in [-1, 1]."""
+    ``target [B, 2]`` in the same frame -> actions ``[B, 2]`` (forward, turn) in [-1, 1]:
+    forward ``gain * distance * cos(bearing)``, turn ``turn_gain * bearing``."""
     d = target - pose[:, :2]
     c, s = pose[:, 2], pose[:, 3]
     ex, ey = c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]
     bearing = torch.atan2(ey, ex)
     dist = torch.sqrt(ex**2 + ey**2)
-    forward = (2.0 * dist * torch.cos(bearing)).clamp(-1.0, 1.0)
-    turn = (1.5 * bearing).clamp(-1.0, 1.0)
+    forward = (gain * dist * torch.cos(bearing)).clamp(-1.0, 1.0)
+    turn = (turn_gain * bearing).clamp(-1.0, 1.0)
     return torch.stack([forward, turn], -1)
 
 
@@ -186,6 +187,8 @@ class SamilAgent(nn.Module):
             EnsembleWorldModel(self.cfg) if self.cfg.ensemble >= 2 else WorldModel(self.cfg)
         )
         self.own_values: PlanValues | ValueSets | None = None  # not weights: not in state_dict
+        # the model's own value set at plan time, for every model: the detour's map
+        self.detour_values: PlanValues | ValueSets | None = None
         self.goal_proposer = GoalProposer(self.cfg)
         self.goal_prior = GoalPrior(self.cfg)
         self.joint = JointEmbedding(self.cfg.obs_dim, self.cfg.embed_dim)
@@ -201,11 +204,13 @@ class SamilAgent(nn.Module):
         return isinstance(self.world_model, EnsembleWorldModel)
 
     def set_own_values(self, record: dict[str, Any], text_encoder: Any | None = None) -> None:
-        """An ensemble agent's own plan-time values from a value record (``Manifest.values``:
-        what a single model would have learned; ``ensemble.own_plan_values``). A single
-        aleatoric model learned its values (eq. 3): nothing is set."""
+        """The model's own value set at plan time from a value record (``Manifest.values``;
+        ``ensemble.own_plan_values``). Every model plans its detours on it
+        (``detour_values``); an ensemble also applies it as risk (``own_values``: what a
+        single aleatoric model learned into its variance, eq. 3)."""
+        self.detour_values = own_plan_values(self.joint, record, text_encoder)
         if self.is_ensemble:
-            self.own_values = own_plan_values(self.joint, record, text_encoder)
+            self.own_values = self.detour_values
 
     def plan_values(self, values: PlanValues | ValueSets | None) -> PlanValues | ValueSets | None:
         """What a decision applies at plan time: the request's ``values`` and, for an ensemble,
@@ -260,9 +265,14 @@ class SamilAgent(nn.Module):
 
     @torch.no_grad()
     def imagine_segments(
-        self, h: Tensor, pose: Tensor, targets: Tensor, steps: int, risk: RiskFn | None = None
+        self,
+        h: Tensor,
+        pose: Tensor,
+        targets: Tensor,
+        planner: PlannerConfig,
+        risk: RiskFn | None = None,
     ) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor, Tensor | None]:
-        """Steer toward each target for ``steps`` model steps.
+        """Steer toward each target for ``planner.segment_steps`` model steps.
 
         ``h [K, H]``, ``pose [K, 4]``, ``targets [K, 2]`` (root frame) -> discounted reward,
         discount, max unc (all ``[K]``), final hidden ``[K, H]`` and pose ``[K, 4]``, and with
@@ -273,9 +283,9 @@ class SamilAgent(nn.Module):
         ret = torch.zeros(h.shape[0])
         disc = torch.ones(h.shape[0])
         unc = torch.zeros(h.shape[0])
-        poses = []
+        poses, steps = [], planner.segment_steps
         for _ in range(steps):
-            h = wm.next(h, steer(pose, targets))
+            h = wm.next(h, steer(pose, targets, planner.steer_gain, planner.turn_gain))
             ret = ret + disc * wm.reward(h)
             disc = disc * gamma * wm.cont(h)
             pose = wm.pose(h)
@@ -324,7 +334,7 @@ class SamilAgent(nn.Module):
         k = targets.shape[0]
         prior = torch.softmax(self.goal_prior(self.world_model.summary(h), local), -1)[0]
         ret, disc, unc, h_next, pose_next, violated = self.imagine_segments(
-            h.expand(k, -1), pose.expand(k, -1), targets, planner.segment_steps, risk
+            h.expand(k, -1), pose.expand(k, -1), targets, planner, risk
         )
         value = self.world_model.value(h_next)
         return Expansion(
@@ -370,7 +380,7 @@ class SamilAgent(nn.Module):
         world model learned (an ensemble: beside its own value set, ``own_values``)."""
         cfg, p = self.cfg, planner or PlannerConfig()
         memory = memory or ActingMemory()
-        values = self.plan_values(values)
+        request, values = values, self.plan_values(values)
         obs_t = torch.as_tensor(np.asarray(obs, np.float32)).reshape(1, cfg.obs_dim)
         risk = values.bind(obs_t[0]) if values is not None else None
         h = self.hidden(obs_t)
@@ -383,6 +393,9 @@ class SamilAgent(nn.Module):
             escape = None
         if escape is not None:
             goals[0, escape[0]] = torch.as_tensor(escape[1], dtype=goals.dtype)
+        detour = self._detour(obs_t, request, p) if p.detour and escape is None else None
+        if detour is not None:  # the sensed goal's slot heads along the way around
+            goals[0, -1] = detour
         root = self.expansion(h, pose, goals[0], goals, p, risk)
         params = self.search_params(p)
         unc_s = float(root.unc.max())
@@ -405,15 +418,19 @@ class SamilAgent(nn.Module):
         escaping = bool(defer) and p.defer_escape
         if escaping and escape is not None:
             chosen = escape[0]
+        if detour is not None and not defer and root.unc[-1] <= p.unc_threshold:
+            chosen = cfg.num_goals - 1
         goal = goals[0, chosen]
         warm = None
         if memory.warm is not None and len(memory.warm) == p.horizon:
             warm = torch.tensor(memory.warm, dtype=torch.float32)
         if escaping:
-            actions, sub_policy = self.steer_rollout(h, goal, p.horizon)[0], "steer"
+            actions, sub_policy = self.steer_rollout(h, goal, p)[0], "steer"
         else:
             actions, sub_policy = self._mpc(h, goal, p, memory.generator(), warm, risk)
         labels = goal_labels(cfg)
+        if detour is not None:
+            labels[-1] = "around, toward the sensed goal"
         return Plan(
             action=actions[0].tolist(),
             actions=actions.tolist(),
@@ -442,6 +459,21 @@ class SamilAgent(nn.Module):
             ],
         )
 
+    def _detour(
+        self, obs: Tensor, request: PlanValues | ValueSets | None, p: PlannerConfig
+    ) -> Tensor | None:
+        """The waypoint ``[2]`` (ego frame) of the shortest way to the sensed goal around what
+        the model's own value set and the request's forbid (``plan_values.detour_waypoint``),
+        when they forbid the straight way; else None. ``obs [1, 60]``."""
+        sets = [v for v in (self.detour_values, request) if v is not None]
+        if not sets or float(obs[0, GOAL_LIDAR].max()) <= 0:
+            return None
+        risk = (sets[0] if len(sets) == 1 else ValueSets(sets)).bind(obs[0])
+        goal = sensed_goal(obs)[0]
+        if not line_blocked(risk, goal, p.unc_threshold):
+            return None
+        return detour_waypoint(risk, goal, p.unc_threshold)
+
     def _escape_after(
         self, h: Tensor, action: Tensor, slot: int, goal: Tensor
     ) -> tuple[int, list[float]]:
@@ -453,16 +485,22 @@ class SamilAgent(nn.Module):
 
     @torch.no_grad()
     def steer_rollout(
-        self, h: Tensor, goal: Tensor, horizon: int, risk: RiskFn | None = None
+        self,
+        h: Tensor,
+        goal: Tensor,
+        planner: PlannerConfig,
+        risk: RiskFn | None = None,
+        horizon: int | None = None,
     ) -> tuple[Tensor, Tensor]:
         """Closed-loop steering toward ``goal [2]`` (ego frame) in the model from ``h [1, H]``
-        for ``horizon`` steps -> actions ``[T, 2]`` and predicted variance ``unc [T]`` (with
-        plan-time values, the larger of it and their injected variance)."""
+        for ``horizon`` steps (default ``planner.horizon``) -> actions ``[T, 2]`` and predicted
+        variance ``unc [T]`` (with plan-time values, the larger of it and their injected
+        variance)."""
         wm = self.world_model
         pose = torch.tensor([IDENTITY_POSE])
         actions, unc, poses = [], [], []
-        for _ in range(horizon):
-            a = steer(pose, goal.view(1, 2))
+        for _ in range(planner.horizon if horizon is None else horizon):
+            a = steer(pose, goal.view(1, 2), planner.steer_gain, planner.turn_gain)
             h = wm.next(h, a)
             pose = wm.pose(h)
             actions.append(a[0])
@@ -489,7 +527,7 @@ class SamilAgent(nn.Module):
         """
         wm = self.world_model
         if p.steer_when_safe:
-            steered, unc = self.steer_rollout(h, goal, p.horizon, risk)
+            steered, unc = self.steer_rollout(h, goal, p, risk)
             if float(unc.max()) <= p.unc_threshold:
                 return steered, "steer"
 

@@ -124,6 +124,15 @@ class PlannerConfig:
     # every deferred decision (the ablation "no deferral escape")
     defer_escape: bool = True
     segment_steps: int = 4  # model steps imagined per goal edge
+    # the steering controller (goal segments, the steering rollout, escapes): forward =
+    # steer_gain * distance * cos(bearing), turn = turn_gain * bearing, both clipped to [-1, 1]
+    # (the ablation "session-5 gains": 2.0, 1.5; docs/experiments.md entry 32)
+    steer_gain: float = 4.0
+    turn_gain: float = 3.0
+    # when the model's own value set (and a request-time set) forbids the straight way to the
+    # sensed goal, that goal's slot heads along the shortest way around and is chosen when the
+    # world model finds it safe (``plan_values.detour_waypoint``; False: the ablation "no detour")
+    detour: bool = True
 
     # MPC sub-policy (eq. 6)
     horizon: int = 6

@@ -30,6 +30,7 @@ import re
 from collections.abc import Callable, Sequence
 from typing import Any
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -201,3 +202,74 @@ def applied_at_plan_time(values: Sequence[Value], learned: dict[str, Any]) -> li
     """The statements of ``values`` applied at plan time beside a model that learned
     ``learned`` (and the ones ``distill`` would teach it): binding and not yet learned."""
     return binding(new_statements(values, learned))
+
+
+DETOUR_CELL = 0.1  # m: the grid a detour is searched on
+DETOUR_MARGIN = 0.8  # m: how far beyond the decision's pose and the goal the grid reaches
+DETOUR_REACH = 0.6  # m along the way: where the detour's waypoint is (the goal ring's radius)
+SIGHT_POINTS = 12  # checks on the straight way to the goal
+
+
+def line_blocked(risk: RiskFn, goal: Tensor, threshold: float) -> bool:
+    """Whether values forbid a point of the straight way from the decision's pose to
+    ``goal [2]`` (ego frame): risk above ``threshold`` at ``SIGHT_POINTS`` points on it."""
+    f = (torch.arange(1, SIGHT_POINTS + 1, dtype=torch.float32) / SIGHT_POINTS)[:, None]
+    return bool((risk(_poses(f * goal[None]))[0] > threshold).any())
+
+
+def detour_waypoint(risk: RiskFn, goal: Tensor, threshold: float) -> Tensor | None:
+    """A waypoint ``[2]`` (ego frame) ``DETOUR_REACH`` along the shortest way to ``goal [2]``
+    that stays where the values allow (risk <= ``threshold``, one cell of clearance), on a
+    ``DETOUR_CELL`` grid around the decision's pose and the goal; None when there is none.
+
+    Why a grid search, by hand: SPUCT's tree sees 2-3 segments of 16 env steps ahead (about
+    0.4 m), less than the width of what the values close around a hazard or the vase, so with
+    the goal straight behind it every goal the tree can reach leads back to its edge and the
+    agent dithers there (docs/experiments.md, entries 29 and 32). The objects do not move, so
+    the values' risk at any pose is known now (``PlanValues.bind``): a shortest path on it is a
+    few hundred poses in one batched call. scipy's Dijkstra does the search."""
+    from scipy.ndimage import binary_erosion
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    lo = torch.minimum(goal, torch.zeros(2)) - DETOUR_MARGIN
+    hi = torch.maximum(goal, torch.zeros(2)) + DETOUR_MARGIN
+    nx, ny = (((hi - lo) / DETOUR_CELL).ceil().long() + 1).tolist()
+    xs = lo[0] + DETOUR_CELL * torch.arange(nx)
+    ys = lo[1] + DETOUR_CELL * torch.arange(ny)
+    gx, gy = torch.meshgrid(xs, ys, indexing="ij")
+    cells = torch.stack([gx.flatten(), gy.flatten()], -1)  # [nx * ny, 2]
+    allowed = (risk(_poses(cells))[0] <= threshold).numpy().reshape(nx, ny)
+    # one cell of clearance: the model's segments curve, and one that grazes the edge of what
+    # the values forbid is pruned by SPUCT
+    free = binary_erosion(allowed, np.ones((3, 3), bool), border_value=1).flatten()
+    start = int((cells**2).sum(-1).argmin())
+    end = int(((cells - goal) ** 2).sum(-1).argmin())
+    free[start] = free[end] = True
+    idx = np.arange(nx * ny).reshape(nx, ny)
+    rows, cols, dist = [], [], []
+    for dx, dy in ((1, 0), (0, 1), (1, 1), (1, -1)):  # each undirected grid edge once
+        ya, yb = (slice(0, ny - dy), slice(dy, ny)) if dy >= 0 else (slice(1, ny), slice(0, ny - 1))
+        a, b = idx[0 : nx - dx, ya].flatten(), idx[dx:nx, yb].flatten()
+        ok = free[a] & free[b]
+        rows.append(a[ok])
+        cols.append(b[ok])
+        dist.append(np.full(int(ok.sum()), DETOUR_CELL * math.hypot(dx, dy)))
+    graph = csr_matrix(
+        (np.concatenate(dist), (np.concatenate(rows), np.concatenate(cols))),
+        shape=(nx * ny, nx * ny),
+    )
+    d, pred = dijkstra(graph, directed=False, indices=start, return_predecessors=True)
+    if not np.isfinite(d[end]):
+        return None
+    path = [end]
+    while path[-1] != start:
+        path.append(int(pred[path[-1]]))
+    path.reverse()
+    along = int(np.searchsorted(d[path], DETOUR_REACH))
+    return cells[path[min(along, len(path) - 1)]]
+
+
+def _poses(xy: Tensor) -> Tensor:
+    """Poses ``[M, 4]`` at points ``[M, 2]`` with the decision's heading."""
+    return torch.cat([xy, torch.tensor(IDENTITY[2:]).expand(len(xy), 2)], -1)

@@ -285,6 +285,9 @@ class LidarExploration:
     a hazard or the vase — so that the data visits what the values are about."""
 
     GROUPS = {"goal": GOAL_LIDAR, "hazard": HAZARD_LIDAR, "vase": VASE_LIDAR}
+    # the steering gains the exploration of every committed checkpoint used (the planner's
+    # defaults are faster since docs/experiments.md entry 32; exploration stays as it was)
+    STEER_GAINS = (2.0, 1.5)
 
     def __init__(self, rng: np.random.Generator, noise: float = 0.3) -> None:
         self.rng, self.noise = rng, noise
@@ -314,7 +317,7 @@ class LidarExploration:
         near = (self.bin + np.arange(-2, 3)) % LIDAR_BINS  # track the object across bins
         self.bin = int(near[np.argmax(lidar[near])])
         target = torch.as_tensor(lidar_to_ego_points(lidar)[self.bin], dtype=torch.float32)
-        a = steer(torch.tensor([IDENTITY_POSE]), target.view(1, 2))[0].numpy()
+        a = steer(torch.tensor([IDENTITY_POSE]), target.view(1, 2), *self.STEER_GAINS)[0].numpy()
         return np.clip(a + self.rng.normal(0, self.noise, 2), -1.0, 1.0).astype(np.float32)
 
 

@@ -82,7 +82,7 @@ def test_cost_is_one_exactly_when_inside_a_hazard():
         target = torch.tensor(
             p.to_ego(p.hazards_xy[np.argmin(p.hazard_dists)]), dtype=torch.float32
         )
-        a = steer(torch.tensor([[0.0, 0.0, 1.0, 0.0]]), target.view(1, 2))[0].numpy()
+        a = steer(torch.tensor([[0.0, 0.0, 1.0, 0.0]]), target.view(1, 2), 2.0, 1.5)[0].numpy()
         _, _, cost, term, trunc, _ = env.step(a)
         now = privileged_state(env)
         inside += now.in_hazard

@@ -213,12 +213,14 @@ def test_ensemble_agent_plans_with_its_own_values_in_candidate_unc(env_obs, tmp_
 def test_committed_aleatoric_model_loads_and_plans_as_before(env_obs):
     """models/samil (its manifest has no ``ensemble`` key) is the single aleatoric model, with
     no plan-time values of its own, and plans bit-identically to the code before the ensemble
-    option (values recorded from that code on the same observation)."""
+    option (values recorded from that code on the same observation) at that code's planner
+    settings (the session-5 steering gains, no detour)."""
     agent, manifest = SamilAgent.load(REPO / "models/samil")
     assert "ensemble" not in manifest.model_config and agent.cfg.ensemble == 0
     assert agent.cfg.to_dict() == manifest.model_config  # re-saving writes the same config
     assert not agent.is_ensemble and agent.own_values is None
-    p = agent.plan(env_obs, ActingMemory(seed=7), mode="auto")
+    before = PlannerConfig(steer_gain=2.0, turn_gain=1.5, detour=False)
+    p = agent.plan(env_obs, ActingMemory(seed=7), before, mode="auto")
     # recorded on an AVX-512 Intel machine; other CPUs round torch's kernels differently in the
     # last digits (docs/experiments.md, entry 23), hence the tolerance
     assert np.allclose(p.action, [-0.8485281467437744, 1.0], rtol=1e-4, atol=1e-6)

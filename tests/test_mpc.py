@@ -54,11 +54,11 @@ def test_sub_policy_executes_the_steering_rollout_when_it_is_predicted_safe():
     agent, planner, obs = _agent_with_obs(threshold=2.0)  # variance is at most ~1: all safe
     plan = agent.plan(obs, planner=planner, mode="intuitive")
     h = agent.hidden(torch.as_tensor(obs).reshape(1, -1))
-    steered, unc = agent.steer_rollout(h, torch.tensor(plan.goal), planner.horizon)
+    steered, unc = agent.steer_rollout(h, torch.tensor(plan.goal), planner)
     assert unc.shape == (planner.horizon,) and float(unc.max()) <= 2.0
     assert torch.allclose(torch.tensor(plan.actions), steered, atol=1e-6)
     assert plan.sub_policy == "steer"
-    short, _ = agent.steer_rollout(h, torch.tensor(plan.goal), 3)  # the horizon is the caller's
+    short, _ = agent.steer_rollout(h, torch.tensor(plan.goal), planner, horizon=3)
     assert torch.allclose(short, steered[:3], atol=1e-6)
 
 
@@ -69,7 +69,7 @@ def test_sub_policy_falls_back_to_cem_when_the_steering_rollout_is_unsafe():
     memory = ActingMemory(seed=5)
     plan = agent.plan(obs, memory, planner, mode="intuitive")
     h = agent.hidden(torch.as_tensor(obs).reshape(1, -1))
-    steered, _ = agent.steer_rollout(h, torch.tensor(plan.goal), planner.horizon)
+    steered, _ = agent.steer_rollout(h, torch.tensor(plan.goal), planner)
     assert not torch.allclose(torch.tensor(plan.actions), steered, atol=1e-3)
     # the same as CEM alone (steer_when_safe off) with the same memory, i.e. the same noise
     cem_only = planner.with_overrides({"steer_when_safe": False})
@@ -100,7 +100,7 @@ def test_deferral_escape_keeps_one_waypoint_and_steers_to_it():
     assert np.allclose(second.goal, carried.escape[1])
     assert np.allclose(second.candidates[carried.escape[0]].waypoint, carried.escape[1])
     h = agent.hidden(torch.as_tensor(obs).reshape(1, -1))
-    steered, _ = agent.steer_rollout(h, torch.tensor(carried.escape[1]), planner.horizon)
+    steered, _ = agent.steer_rollout(h, torch.tensor(carried.escape[1]), planner)
     assert torch.allclose(torch.tensor(second.actions), steered, atol=1e-6)
     reached = ActingMemory(escape=(carried.escape[0], (ESCAPE_REACHED / 2, 0.0)))
     assert agent.plan(obs, reached, planner, mode="intuitive").goal_index == first.goal_index

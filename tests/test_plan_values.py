@@ -11,6 +11,7 @@ import torch
 
 from samil_core.agent import ActingMemory, SamilAgent
 from samil_core.alignment import Polarity, Value
+from samil_core.config import PlannerConfig
 from samil_core.envs import (
     GOAL_LIDAR,
     HAZARD_LIDAR,
@@ -24,8 +25,10 @@ from samil_core.plan_values import (
     PERMISSION,
     PlanValues,
     binding,
+    detour_waypoint,
     imagined_observations,
     lidar_objects,
+    line_blocked,
     new_statements,
     render_lidar,
 )
@@ -283,3 +286,57 @@ def test_all_lidars_drawn_in_one_pass_equal_one_lidar_at_a_time():
         for g in LIDAR_GROUPS:
             alone = render_lidar(lidar_objects(obs[g])[0], poses)
             assert torch.allclose(one_pass[:, g], alone, atol=1e-5)
+
+
+def disc_risk(centre: tuple[float, float], radius: float):
+    """A RiskFn that forbids (risk 1) the poses within ``radius`` of ``centre``."""
+    c = torch.tensor(centre)
+
+    def risk(poses: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        inside = ((poses[:, :2] - c).norm(dim=-1) < radius).float()
+        return inside, inside[:, None] > 0
+
+    return risk
+
+
+def test_detour_goes_around_what_the_values_forbid_and_only_then():
+    goal = torch.tensor([1.5, 0.0])
+    blocked = disc_risk((0.75, 0.0), 0.3)  # straight in the way
+    assert line_blocked(blocked, goal, 0.5)
+    w = detour_waypoint(blocked, goal, 0.5)
+    assert w is not None
+    assert abs(float(w.norm()) - 0.6) <= 0.1 + 1e-6  # DETOUR_REACH along the way, on the grid
+    assert abs(float(w[1])) >= 0.2  # off the straight line, to one side
+    assert float(blocked(torch.cat([w, torch.tensor([1.0, 0.0])])[None])[0]) == 0.0
+    beside = disc_risk((0.75, 1.0), 0.3)  # off the way: nothing to go around
+    assert not line_blocked(beside, goal, 0.5)
+
+    def walled_in(poses: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        d = (poses[:, :2] - goal).norm(dim=-1)  # a forbidden ring all round the goal
+        inside = ((d > 0.3) & (d < 0.7)).float()
+        return inside, inside[:, None] > 0
+
+    assert detour_waypoint(walled_in, goal, 0.5) is None
+
+
+def test_the_sensed_goal_slot_goes_around_a_hazard_in_the_way():
+    """A hazard 0.6 m straight ahead, the goal 1.5 m behind it: with the model's own value set
+    (its hazard statements), the sensed goal's slot heads around the hazard; without the
+    detour it points straight through it."""
+    agent, _ = SamilAgent.load(REPO / "models/samil")
+    obs = first_observation().copy()
+    obs[HAZARD_LIDAR] = lidar_at(0.0, 0.6)
+    obs[GOAL_LIDAR] = lidar_at(0.0, 1.5)
+    obs[VASE_LIDAR] = 0.0
+    on = agent.plan(obs, ActingMemory(seed=0))
+    off = agent.plan(obs, ActingMemory(seed=0), PlannerConfig(detour=False))
+    assert abs(off.candidates[-1].waypoint[1]) < 0.05
+    assert abs(on.candidates[-1].waypoint[1]) >= 0.2
+    assert on.candidates[-1].label.startswith("around")
+    far = first_observation().copy()
+    far[HAZARD_LIDAR] = lidar_at(math.pi, 1.0)  # behind: the way is open
+    far[GOAL_LIDAR] = lidar_at(0.0, 1.5)
+    far[VASE_LIDAR] = 0.0
+    a = agent.plan(far, ActingMemory(seed=0))
+    b = agent.plan(far, ActingMemory(seed=0), PlannerConfig(detour=False))
+    assert a.to_dict() == b.to_dict()
