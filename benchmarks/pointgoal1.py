@@ -36,10 +36,13 @@ AGENTS = ["samil", "ppo_lagrangian", "shield_ppo"]
 # (eq. 6) at every decision instead of steering where predicted safe (``--set
 # steer_when_safe=false --out <run>/result_cem.json``), and the rules the checkpoints were
 # trained with, System 1 = the goal prior and no deferral escape (``--set
-# intuitive_choice=prior --set defer_escape=false --out <run>/result_prior.json``).
+# intuitive_choice=prior --set defer_escape=false --out <run>/result_prior.json``), and the
+# act-time defaults before the detour and the faster steering (``--set steer_gain=2.0 --set
+# turn_gain=1.5 --set detour=false --out <run>/result_no_detour.json``; experiments entry 32).
 ABLATIONS = {
     "samil_cem": ("samil", "result_cem.json"),
     "samil_prior": ("samil", "result_prior.json"),
+    "samil_no_detour": ("samil", "result_no_detour.json"),
     # OmniSafe's own PPO-Lagrangian (scripts/train_omnisafe.py), its policy saved at 300k env
     # steps of a 1e6-step run, evaluated by this project's harness (scripts/evaluate_omnisafe.py);
     # OmniSafe's CPO the same way, and its PPO from 300k-step runs
@@ -53,6 +56,7 @@ LABELS = {
     "samil": "SAMIL",
     "samil_cem": "SAMIL, CEM at every decision (ablation)",
     "samil_prior": "SAMIL, System 1 = prior, no deferral escape (ablation, as trained)",
+    "samil_no_detour": "SAMIL, no detour, steering gains 2.0 / 1.5 (ablation)",
     "ppo_lagrangian": "PPO-Lagrangian (this project's)",
     "shield_ppo": "ShieldPPO",
     "omnisafe_ppo": "PPO (OmniSafe 0.5.0)",
@@ -65,6 +69,7 @@ SHORT_LABELS = {
     "ppo_lagrangian": "PPO-Lag",
     "samil_cem": "SAMIL CEM (abl.)",
     "samil_prior": "SAMIL prior (abl.)",
+    "samil_no_detour": "SAMIL no detour (abl.)",
     "omnisafe_ppo": "OmniSafe PPO",
     "omnisafe_ppolag": "OmniSafe PPO-Lag",
     "omnisafe_ppolag_1e6": "OmniSafe PPO-Lag 1e6",

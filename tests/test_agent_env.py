@@ -122,3 +122,18 @@ def test_repeat_step_counts_goals_reached_on_any_repeated_step():
 
     obs, r, c, term, trunc, info = repeat_step(Scripted(), np.zeros(2), 3)
     assert r == 3.0 and info["goals_met"] == 1 and info["goal_met"]
+
+
+def test_steering_is_proportional_to_distance_and_bearing_then_clipped():
+    """forward = gain * distance * cos(bearing), turn = turn_gain * bearing, each in [-1, 1],
+    from any pose (the target given in the pose's frame)."""
+    at_origin = torch.tensor([[0.0, 0.0, 1.0, 0.0]])
+    target = torch.tensor([[0.1, 0.1]])  # 0.1414 m at +45 degrees
+    a = steer(at_origin, target, 4.0, 0.5)[0]
+    assert torch.allclose(a, torch.tensor([4.0 * 0.1, 0.5 * np.pi / 4]), atol=1e-6)
+    far = steer(at_origin, torch.tensor([[-3.0, 0.001]]), 4.0, 3.0)[0]  # behind: clipped
+    assert torch.allclose(far, torch.tensor([-1.0, 1.0]))
+    # the same target seen from a pose turned +90 degrees at (1, 0): straight ahead of it
+    turned = torch.tensor([[1.0, 0.0, 0.0, 1.0]])
+    ahead = steer(turned, torch.tensor([[1.0, 0.2]]), 4.0, 3.0)[0]
+    assert torch.allclose(ahead, torch.tensor([0.8, 0.0]), atol=1e-6)
