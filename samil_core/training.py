@@ -85,6 +85,9 @@ class TrainArgs:
     prior_epochs: int = 40
     eval_every: int = 50_000
     eval_episodes: int = 3
+    # env steps at which the agent is also saved to ``work/checkpoint_<N>``, before the final
+    # fit (a 1e6 run's 300k point, evaluated like any checkpoint)
+    snapshot_at: tuple[int, ...] = ()
     final_eval_episodes: int = 20
     score_source: str = "joint"  # joint | privileged
     out: str = "benchmarks/results/runs/samil/seed0"  # small files: result, curve, log
@@ -770,6 +773,8 @@ def train(args: TrainArgs) -> dict[str, Any]:
             )
             bar.set_postfix(nll=f"{run.losses.get('nll', 0):.3f}")
             log_curve(run, curve)
+            if run.env_steps in args.snapshot_at:
+                save_agent(run, {}, run.work / f"checkpoint_{run.env_steps}")
             if run.env_steps >= args.env_steps:
                 break
             collect_chunk(run, bar)
@@ -798,16 +803,19 @@ def train_command(args: TrainArgs) -> str:
         cmd += f" --prior-epochs {args.prior_epochs}"
     if args.final_distill_states != TrainArgs.final_distill_states:
         cmd += f" --final-distill-states {args.final_distill_states}"
+    for n in args.snapshot_at:
+        cmd += f" --snapshot-at {n}"
     if args.model_config.get("ensemble", 0):
         cmd += f" --ensemble {args.model_config['ensemble']}"
     return cmd
 
 
-def save_agent(run: Run, metrics: dict[str, Any]) -> None:
-    """Write the agent checkpoint with its manifest (metrics empty until the final evaluation)."""
+def save_agent(run: Run, metrics: dict[str, Any], path: Path | None = None) -> None:
+    """Write the agent checkpoint with its manifest (metrics empty until the final evaluation)
+    to ``path`` (default ``work/checkpoint``)."""
     a = run.args
     run.agent.save(
-        run.work / "checkpoint",
+        path or run.work / "checkpoint",
         Manifest(
             name=f"samil-seed{a.seed}",
             seed=a.seed,

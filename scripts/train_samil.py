@@ -35,6 +35,14 @@ def main() -> None:
     p.add_argument("--prior-epochs", type=int, default=None)
     p.add_argument("--final-distill-states", type=int, default=None)
     p.add_argument(
+        "--snapshot-at",
+        type=int,
+        action="append",
+        default=[],
+        metavar="ENV_STEPS",
+        help="also save the agent to <work>/checkpoint_<ENV_STEPS> when the run passes it",
+    )
+    p.add_argument(
         "--ensemble",
         type=int,
         default=None,
@@ -53,6 +61,7 @@ def main() -> None:
     for name in ("updates_per_chunk", "prior_epochs", "final_distill_states"):
         if getattr(a, name) is not None:
             kw[name] = getattr(a, name)
+    kw["snapshot_at"] = tuple(a.snapshot_at)
     args = TrainArgs.quick(**kw) if a.quick else TrainArgs(**kw)
     if a.ensemble is not None:
         try:

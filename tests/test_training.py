@@ -323,3 +323,17 @@ def test_collect_chunk_then_final_stages_write_a_loadable_checkpoint(tmp_path):
     assert manifest.metrics["return_mean"] == metrics["return_mean"]
     for k, v in run.agent.state_dict().items():
         assert torch.equal(v, agent.state_dict()[k]), k
+
+
+def test_train_saves_a_snapshot_at_the_env_steps_asked(tmp_path):
+    """``snapshot_at``: the agent as it is when the run passes those env steps (before the final
+    fit) is saved beside the final checkpoint, and the run's command says so."""
+    from samil_core.training import train
+
+    args = tiny_args(tmp_path, snapshot_at=(1000,))
+    assert train_command(args).endswith("--snapshot-at 1000")
+    train(args)
+    snap, manifest = SamilAgent.load(tmp_path / "work" / "checkpoint_1000")
+    final, _ = SamilAgent.load(tmp_path / "work" / "checkpoint")
+    assert manifest.env_steps == 1000 and manifest.metrics == {}
+    assert any(not torch.equal(v, final.state_dict()[k]) for k, v in snap.state_dict().items())
