@@ -325,6 +325,7 @@ def test_collect_chunk_then_final_stages_write_a_loadable_checkpoint(tmp_path):
         assert torch.equal(v, agent.state_dict()[k]), k
 
 
+@pytest.mark.slow  # a whole tiny run through train(): ~17 s
 def test_train_saves_a_snapshot_at_the_env_steps_asked(tmp_path):
     """``snapshot_at``: the agent as it is when the run passes those env steps (before the final
     fit) is saved beside the final checkpoint, and the run's command says so."""
