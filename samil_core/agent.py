@@ -218,11 +218,7 @@ class SamilAgent(nn.Module):
     def plan_values(self, values: PlanValues | ValueSets | None) -> PlanValues | ValueSets | None:
         """What a decision applies at plan time: the request's ``values`` and, for an ensemble,
         its own value set beside them (``ValueSets``: the larger injected variance)."""
-        if self.own_values is None:
-            return values
-        if values is None:
-            return self.own_values
-        return ValueSets([self.own_values, values])
+        return _beside(self.own_values, values)
 
     @classmethod
     def load(cls, path: str | Path) -> tuple[SamilAgent, Manifest]:
@@ -396,7 +392,11 @@ class SamilAgent(nn.Module):
             escape = None
         if escape is not None:
             goals[0, escape[0]] = torch.as_tensor(escape[1], dtype=goals.dtype)
-        detour = self._detour(obs_t, request, p) if p.detour and escape is None else None
+        detour = None
+        if p.detour and escape is None:
+            # an ensemble's plan-time sets are already its own set beside the request's
+            mapped = values if self.is_ensemble else _beside(self.detour_values, request)
+            detour = self._detour(obs_t, mapped, risk if mapped is values else None, p)
         if detour is not None:  # the sensed goal's slot heads along the way around
             goals[0, -1] = detour
         root = self.expansion(h, pose, goals[0], goals, p, risk)
@@ -462,16 +462,20 @@ class SamilAgent(nn.Module):
             ],
         )
 
+    @staticmethod
     def _detour(
-        self, obs: Tensor, request: PlanValues | ValueSets | None, p: PlannerConfig
+        obs: Tensor,
+        values: PlanValues | ValueSets | None,
+        risk: RiskFn | None,
+        p: PlannerConfig,
     ) -> Tensor | None:
         """The waypoint ``[2]`` (ego frame) of the shortest way to the sensed goal around what
-        the model's own value set and the request's forbid (``plan_values.detour_waypoint``),
-        when they forbid the straight way; else None. ``obs [1, 60]``."""
-        sets = [v for v in (self.detour_values, request) if v is not None]
-        if not sets or float(obs[0, GOAL_LIDAR].max()) <= 0:
+        ``values`` (the model's own set beside the request's) forbid
+        (``plan_values.detour_waypoint``), when they forbid the straight way; else None.
+        ``obs [1, 60]``; ``risk``: ``values`` already bound to it, if the decision has that."""
+        if values is None or float(obs[0, GOAL_LIDAR].max()) <= 0:
             return None
-        risk = (sets[0] if len(sets) == 1 else ValueSets(sets)).bind(obs[0])
+        risk = risk or values.bind(obs[0])
         goal = sensed_goal(obs)[0]
         if not line_blocked(risk, goal, p.unc_threshold):
             return None
@@ -569,6 +573,18 @@ class SamilAgent(nn.Module):
         memory = memory or ActingMemory()
         plan = self.plan(obs, memory, planner, mode, values)
         return np.asarray(plan.action, np.float32), plan, memory.after(plan)
+
+
+def _beside(
+    own: PlanValues | ValueSets | None, values: PlanValues | ValueSets | None
+) -> PlanValues | ValueSets | None:
+    """A model's own value set beside a request's (``ValueSets``: the larger injected variance);
+    either alone when the other is None."""
+    if own is None:
+        return values
+    if values is None:
+        return own
+    return ValueSets([own, values])
 
 
 def _layout_diff(agent: nn.Module, state: dict[str, Tensor]) -> str:
