@@ -92,18 +92,35 @@ def set_calibration(
 def build_plan_values(
     agent: Any, manifest: Any, model_id: str | None, vs: Any, rows: list[Any], text_encoder: Any
 ) -> Any:
-    """The binding statements of value set ``vs`` (its ``rows``) that the model did not learn,
-    as plan-time values (``samil_core.plan_values.PlanValues``), or None when there are none,
-    calibrated by ``set_calibration``."""
-    from samil_core.alignment import Polarity, Value
+    """The statements of value set ``vs`` (its ``rows``) applied at plan time beside the model
+    (``samil_core.plan_values.applied_at_plan_time``: new, binding, in the joint embedding's
+    domain) as ``PlanValues``, or None when there are none, calibrated by ``set_calibration``."""
     from samil_core.plan_values import PlanValues, applied_at_plan_time
 
-    values = [Value(r.text, Polarity(r.polarity), r.weight) for r in rows]
-    extra = applied_at_plan_time(values, manifest.values)
+    values = _values_of(rows)
+    extra = applied_at_plan_time(values, manifest.values, text_encoder)
     if not extra or sum(v.weight for v in extra) <= 0:
         return None
     a, t, _ = set_calibration(agent, manifest, model_id, vs, values)
     return PlanValues(agent.joint, extra, text_encoder, a, t)
+
+
+def plan_time_values(manifest: Any, rows: list[Any], text_encoder: Any) -> list[dict[str, Any]]:
+    """Each statement of a value set's ``rows`` with whether plans apply it beside the model,
+    and why not (``samil_core.plan_values.plan_time_reading``): the plan answer shows it."""
+    from samil_core.plan_values import plan_time_reading
+
+    reading = plan_time_reading(_values_of(rows), manifest.values, text_encoder)
+    return [
+        {"text": v.text, "polarity": v.polarity.value, "applied": why is None, "reason": why}
+        for v, why in reading
+    ]
+
+
+def _values_of(rows: list[Any]) -> list[Any]:
+    from samil_core.alignment import Polarity, Value
+
+    return [Value(r.text, Polarity(r.polarity), r.weight) for r in rows]
 
 
 class ModelRuntime:
@@ -119,7 +136,7 @@ class ModelRuntime:
         self.error: str | None = None
         self.load_seconds: float | None = None
         self._values: dict[str, ValueEmbeddings] = {}
-        self._plan_values: dict[str, tuple[int, str | None, Any]] = {}
+        self._plan_values: dict[str, tuple[Any, str | None, Any, list[dict[str, Any]]]] = {}
         # steps of one session inside this process queue here, so the database's row lock or
         # compare-and-set only arbitrates between processes
         self._step_locks: weakref.WeakValueDictionary[str, threading.Lock] = (
@@ -279,21 +296,32 @@ class ModelRuntime:
     ) -> Any:
         """Plan-time values of set ``name`` for the active model (``build_plan_values``),
         cached per set revision and model; ``s`` and ``revision`` as in ``value_embeddings``."""
+        return self._plan_entry(name, s, revision)[2]
+
+    def plan_time_values(self, name: str) -> list[dict[str, Any]]:
+        """Whether plans apply each statement of set ``name`` for the active model, and why
+        not (``plan_time_values``); cached with ``plan_values``."""
+        return self._plan_entry(name)[3]
+
+    def _plan_entry(
+        self, name: str, s: Session | None = None, revision: tuple[int, Any] | None = None
+    ) -> tuple[Any, str | None, Any, list[dict[str, Any]]]:
         if s is None:
             with self.db.session() as s:
-                return self.plan_values(name, s, revision)
+                return self._plan_entry(name, s, revision)
         revision = revision or crud.value_set_stamp(s, name)
         cached = self._plan_values.get(name)
         if cached and cached[0] == revision and cached[1] == self.model_id:
-            return cached[2]
+            return cached
         vs = crud.get_value_set(s, name)
         rows = crud.values_of(s, name)
         revision = crud.stamp(vs)
         with self.lock:  # built and cached for the model served now (a swap waits for the lock)
             mid = self.model_id
             pv = build_plan_values(self.agent, self.manifest, mid, vs, rows, self.text)
-            self._plan_values[name] = (revision, mid, pv)
-        return pv
+            entry = (revision, mid, pv, plan_time_values(self.manifest, rows, self.text))
+            self._plan_values[name] = entry
+        return entry
 
     # -- score -------------------------------------------------------------------------------
     def raw_scores(self, obs: np.ndarray, name: str) -> tuple[Any, ValueEmbeddings]:

@@ -271,11 +271,25 @@ class PlanOut(BaseModel):
     candidates: list[CandidateOut]
 
 
+class PlanTimeValue(BaseModel):
+    text: str
+    polarity: Polarity
+    applied: bool = Field(description="whether this plan applied it to every imagined state")
+    reason: str | None = Field(
+        None,
+        description="why not: learned (the world model's variance has it), a permission, or"
+        " outside what the joint embedding knows (with its nearest training statement)",
+    )
+
+
 class PlanResponse(PlanOut):
     alignment: StateScore | None = Field(
         None, description="A(s, V) of the observed state under value_set (None if it is empty)"
     )
     value_set: str
+    plan_time_values: list[PlanTimeValue] = Field(
+        default_factory=list, description="each statement of value_set: applied at plan time?"
+    )
     model_version: str
     elapsed_ms: float
 

@@ -42,7 +42,7 @@ from samil_core.alignment import Polarity, Value, calibrate  # noqa: E402
 from samil_core.config import PlannerConfig  # noqa: E402
 from samil_core.envs import make_env, run_episode  # noqa: E402
 from samil_core.evaluation import SamilEpisodePolicy, eval_seeds  # noqa: E402
-from samil_core.plan_values import PlanValues, binding  # noqa: E402
+from samil_core.plan_values import PlanValues, plan_time_reading  # noqa: E402
 from samil_core.provenance import provenance  # noqa: E402
 from samil_core.value_library import FAMILIES, hazard_safety, vase_clearance  # noqa: E402
 
@@ -104,15 +104,22 @@ def calibration_states(episodes: int, seed0: int = 70_000) -> tuple[np.ndarray, 
 
 
 def plan_values(
-    agent: SamilAgent, row: str, text_encoder: Any, states: tuple[np.ndarray, np.ndarray]
+    agent: SamilAgent,
+    manifest: Any,
+    row: str,
+    text_encoder: Any,
+    states: tuple[np.ndarray, np.ndarray],
 ) -> tuple[PlanValues | None, dict[str, Any]]:
-    """The row's plan-time values and how they were calibrated."""
+    """The row's plan-time values (what the service applies: ``applied_at_plan_time``) and
+    how they were calibrated."""
     values, label, _ = ROWS[row]
     if not values:
         return None, {}
-    values = binding(values)  # as the service: a permission adds no plan-time risk
+    reading = plan_time_reading(values, manifest.values, text_encoder)
+    values = [v for v, why in reading if why is None]
     if not values:
-        return None, {"calibration": "none: no binding statement (a permission)"}
+        whys = sorted({why for _, why in reading if why})
+        return None, {"calibration": "none: nothing applied at plan time (" + "; ".join(whys) + ")"}
     a, t = float(agent.scorer.a), float(agent.scorer.threshold)
     pv = PlanValues(agent.joint, values, text_encoder, a, t)
     info: dict[str, Any] = {"calibration": "model default", "a": a, "threshold": t}
@@ -372,7 +379,7 @@ def main() -> None:
     for ck in checkpoints:
         agent, manifest = SamilAgent.load(ck)
         for r in rows:
-            pv, info[r] = plan_values(agent, r, text, states)
+            pv, info[r] = plan_values(agent, manifest, r, text, states)
             actor = agent
             if r == "vase_distilled":  # a copy of the agent learns the set; nothing at plan time
                 actor, _ = SamilAgent.load(ck)

@@ -103,9 +103,17 @@ class Plan(_Model):
     candidates: list[Candidate]
 
 
+class PlanTimeValue(_Model):
+    text: str
+    polarity: Polarity
+    applied: bool  # whether the plan applied it to every imagined state
+    reason: str | None = None  # why not: learned, a permission, outside the joint's domain
+
+
 class PlanResponse(Plan):
     alignment: StateScore | None = None
     value_set: str
+    plan_time_values: list[PlanTimeValue] = []
     model_version: str
     elapsed_ms: float
 
@@ -218,6 +226,7 @@ SCHEMA_NAMES: dict[type[BaseModel], str] = {
     ScoreResponse: "ScoreResponse",
     Candidate: "CandidateOut",
     Plan: "PlanOut",
+    PlanTimeValue: "PlanTimeValue",
     PlanResponse: "PlanResponse",
     SessionInfo: "SessionOut",
     ActResponse: "ActResponse",

@@ -42,13 +42,19 @@ from torch import Tensor, nn
 from samil_core.alignment import AlignmentScorer, JointEmbedding
 from samil_core.checkpoint import Manifest, load_checkpoint, save_checkpoint
 from samil_core.config import ModelConfig, PlannerConfig
-from samil_core.ensemble import EnsembleWorldModel, ValueSets, own_plan_values
+from samil_core.ensemble import EnsembleWorldModel, own_plan_values
 from samil_core.envs import GOAL_LIDAR, LIDAR_MAX_DIST, nearest_object_distances
 from samil_core.goals import GoalPrior, GoalProposer, goal_labels, sensed_goal
 from samil_core.meta_controller import System, choose_system, confidence
 from samil_core.mpc import cem
 from samil_core.obfuscation import ObfuscatingEncoder
-from samil_core.plan_values import PlanValues, RiskFn, detour_waypoint, line_blocked
+from samil_core.plan_values import (
+    PlanValues,
+    RiskFn,
+    ValueSets,
+    detour_waypoint,
+    line_blocked,
+)
 from samil_core.spuct import Expansion, SearchParams, prune_mask, search
 from samil_core.world_model import WorldModel
 

@@ -28,7 +28,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from samil_core.config import ModelConfig
-from samil_core.plan_values import PlanValues, RiskFn, binding
+from samil_core.plan_values import PlanValues, ValueSets, binding
 from samil_core.world_model import WorldModel
 
 
@@ -126,43 +126,6 @@ class EnsembleWorldModel(nn.Module):
         to a unit vector."""
         p = self._mean("pose", h)
         return torch.cat([p[..., :2], F.normalize(p[..., 2:], dim=-1)], -1)
-
-
-class ValueSets:
-    """Several plan-time value sets as one: the ``PlanValues`` interface the planner uses
-    (``bind``, ``violations``, ``texts``). The injected variance of a pose is the largest of
-    the sets' (each with its own calibration); violated statements are all sets' side by side.
-    """
-
-    def __init__(self, sets: Sequence[Any]) -> None:
-        flat: list[Any] = []
-        for s in sets:
-            flat.extend(s.sets if isinstance(s, ValueSets) else [s])
-        if not flat:
-            raise ValueError("ValueSets needs at least one value set")
-        self.sets = flat
-        self.texts = [t for s in flat for t in s.texts]
-
-    def bind(self, obs: Tensor) -> RiskFn:
-        """``obs [60]`` -> the risk of imagined poses ``[M, 4]``: ``(max over sets [M],
-        violated [M, V_1 + ... + V_S])``."""
-        fns = [s.bind(obs) for s in self.sets]
-
-        def risk(poses: Tensor) -> tuple[Tensor, Tensor]:
-            outs = [f(poses) for f in fns]
-            return torch.stack([o[0] for o in outs]).amax(0), torch.cat([o[1] for o in outs], -1)
-
-        return risk
-
-    @torch.no_grad()
-    def risk(self, obs: Tensor, poses: Tensor) -> tuple[Tensor, Tensor]:
-        """``obs [60]``, ``poses [M, 4]`` -> ``[M]`` and ``[M, V]`` as ``bind(obs)(poses)``."""
-        return self.bind(obs)(poses)
-
-    def violations(self, violated: Tensor) -> list[str]:
-        """The statements a ``[V]`` bool row marks, as text, each once."""
-        marked = [t for t, v in zip(self.texts, violated.tolist(), strict=True) if v]
-        return list(dict.fromkeys(marked))
 
 
 def own_plan_values(

@@ -141,15 +141,7 @@ class PlanValues:
         of the decision's own remaining alignment that an imagined state loses,
         ``max(0, r - r_root) / (1 - r_root)`` (``r`` itself when the root is not flagged), so
         that a state that already violates the set does not mark every way out as unsafe."""
-        imagine = ImaginedObservations(obs)
-        root = self.risk_of(imagine(torch.tensor([IDENTITY]))[0:1])[0]
-
-        def risk(poses: Tensor) -> tuple[Tensor, Tensor]:
-            r, violated = self.risk_of(imagine(poses))
-            extra = (r - root).clamp_min(0.0) / (1.0 - root).clamp_min(1e-6)
-            return extra, violated & (extra > 0.5)[:, None]
-
-        return risk
+        return bind_sets([self], obs)
 
     @torch.no_grad()
     def risk(self, obs: Tensor, poses: Tensor) -> tuple[Tensor, Tensor]:
@@ -162,16 +154,92 @@ class PlanValues:
         """Observations ``[M, 60]`` -> ``1 - A`` where the set flags the state (``A < 0.5``),
         else 0 (a statement that flags nothing changes no plan), ``[M]``; violated ``[M, V]``."""
         sc = self.scorer
-        res = sc(observations)
+        obs = torch.as_tensor(observations, dtype=torch.float32)
+        return self.risk_from_cosines(sc.joint.cosines(obs, sc.value_emb))
+
+    def risk_from_cosines(self, cos: Tensor) -> tuple[Tensor, Tensor]:
+        """``risk_of`` from the joint embedding's cosines ``[M, V]`` with this set's values."""
+        sc = self.scorer
+        res = sc.scorer.from_cosines(cos, sc.signs, sc.weights)
         a, t = sc.scorer.a, sc.scorer.threshold
         align = torch.sigmoid(self.sharpness * a * (res.raw - t))
         flagged = align < 0.5
-        sat = (1.0 + sc.signs * res.cosines) / 2.0
+        sat = (1.0 + sc.signs * cos) / 2.0
         return torch.where(flagged, 1.0 - align, 0.0), (sat < t) & flagged[:, None]
 
     def violations(self, violated: Tensor) -> list[str]:
         """The statements a ``[V]`` bool row marks, as text."""
         return [t for t, v in zip(self.texts, violated.tolist(), strict=True) if v]
+
+
+@torch.no_grad()
+def bind_sets(sets: Sequence[PlanValues], obs: Tensor) -> RiskFn:
+    """``PlanValues.bind`` of several sets sharing one joint embedding, as one risk function:
+    the imagined observations are rendered, and the joint embedding's state path run, once for
+    all of them. ``obs [60]`` -> imagined poses ``[M, 4]`` -> (largest set risk ``[M]``,
+    violated ``[M, V_1 + ... + V_S]``)."""
+    imagine = ImaginedObservations(obs)
+    joint = sets[0].scorer.joint
+    emb = torch.cat([s.scorer.value_emb for s in sets])
+    sizes = [s.scorer.value_emb.shape[0] for s in sets]
+
+    @torch.no_grad()
+    def per_set(poses: Tensor) -> list[tuple[Tensor, Tensor]]:
+        cos = joint.cosines(imagine(poses), emb).split(sizes, -1)
+        return [s.risk_from_cosines(c) for s, c in zip(sets, cos, strict=True)]
+
+    roots = [r[0] for r, _ in per_set(torch.tensor([IDENTITY]))]
+
+    def risk(poses: Tensor) -> tuple[Tensor, Tensor]:
+        extras, violated = [], []
+        for (r, v), root in zip(per_set(poses), roots, strict=True):
+            extra = (r - root).clamp_min(0.0) / (1.0 - root).clamp_min(1e-6)
+            extras.append(extra)
+            violated.append(v & (extra > 0.5)[:, None])
+        return torch.stack(extras).amax(0), torch.cat(violated, -1)
+
+    return risk
+
+
+class ValueSets:
+    """Several plan-time value sets as one: the ``PlanValues`` interface the planner uses
+    (``bind``, ``violations``, ``texts``). The injected variance of a pose is the largest of
+    the sets' (each with its own calibration); violated statements are all sets' side by side.
+    """
+
+    def __init__(self, sets: Sequence[Any]) -> None:
+        flat: list[Any] = []
+        for s in sets:
+            flat.extend(s.sets if isinstance(s, ValueSets) else [s])
+        if not flat:
+            raise ValueError("ValueSets needs at least one value set")
+        self.sets = flat
+        self.texts = [t for s in flat for t in s.texts]
+
+    def bind(self, obs: Tensor) -> RiskFn:
+        """``obs [60]`` -> the risk of imagined poses ``[M, 4]``: ``(max over sets [M],
+        violated [M, V_1 + ... + V_S])``; one pass of the joint embedding when the sets share
+        it (``bind_sets``)."""
+        joints = {id(getattr(getattr(s, "scorer", None), "joint", None)) for s in self.sets}
+        if all(isinstance(s, PlanValues) for s in self.sets) and len(joints) == 1:
+            return bind_sets(self.sets, obs)
+        fns = [s.bind(obs) for s in self.sets]
+
+        def risk(poses: Tensor) -> tuple[Tensor, Tensor]:
+            outs = [f(poses) for f in fns]
+            return torch.stack([o[0] for o in outs]).amax(0), torch.cat([o[1] for o in outs], -1)
+
+        return risk
+
+    @torch.no_grad()
+    def risk(self, obs: Tensor, poses: Tensor) -> tuple[Tensor, Tensor]:
+        """``obs [60]``, ``poses [M, 4]`` -> ``[M]`` and ``[M, V]`` as ``bind(obs)(poses)``."""
+        return self.bind(obs)(poses)
+
+    def violations(self, violated: Tensor) -> list[str]:
+        """The statements a ``[V]`` bool row marks, as text, each once."""
+        marked = [t for t, v in zip(self.texts, violated.tolist(), strict=True) if v]
+        return list(dict.fromkeys(marked))
 
 
 PERMISSION = re.compile(
@@ -198,10 +266,71 @@ def new_statements(values: Sequence[Value], learned: dict[str, Any]) -> list[Val
     return [v for v in values if (v.text, v.polarity.value) not in own]
 
 
-def applied_at_plan_time(values: Sequence[Value], learned: dict[str, Any]) -> list[Value]:
+IN_DOMAIN = 0.5
+"""Cosine, in the text model's space, that a statement needs to its nearest statement of the
+joint embedding's training set to be applied at plan time. Eq. 2 scores any text, but only
+near what the joint embedding was trained on does the score say something about the state
+("Paris is the capital of France." alone would flag 11 % of exploration states). Chosen on
+``benchmarks/value_domain.py``: every held-out paraphrase of the library is above it, generic
+sentences are below; sentences about the robot that no family covers can pass
+(``benchmarks/results/value_domain.md``)."""
+
+
+def nearest_training_statement(texts: Sequence[str], text_encoder: Any) -> list[tuple[str, float]]:
+    """For each text, the joint embedding's nearest training statement (the library's
+    ``value_library.training_statements``) and their cosine in the text model's space."""
+    from samil_core.value_library import training_statements
+
+    known = [t for t, _, _ in training_statements()]
+    sim = text_encoder.encode(list(texts)) @ text_encoder.encode(known).T  # unit-norm: cosines
+    best = sim.max(-1)
+    return [(known[i], float(c)) for c, i in zip(best.values, best.indices.tolist(), strict=True)]
+
+
+def plan_time_reading(
+    values: Sequence[Value], learned: dict[str, Any], text_encoder: Any
+) -> list[tuple[Value, str | None]]:
+    """What plan time does with each statement of ``values`` beside a model that learned
+    ``learned`` (its manifest's value record): ``None`` when it is applied, else why not (the
+    world model learned it; a permission; outside what the joint embedding knows)."""
+    new = {(v.text, v.polarity) for v in new_statements(values, learned)}
+    kept = {(v.text, v.polarity) for v in binding(values)}
+    near = (
+        dict(
+            zip(
+                [v.text for v in values],
+                nearest_training_statement([v.text for v in values], text_encoder),
+                strict=True,
+            )
+        )
+        if values
+        else {}
+    )
+    out: list[tuple[Value, str | None]] = []
+    for v in values:
+        known, cos = near[v.text]
+        if (v.text, v.polarity) not in new:
+            why = "learned: the world model's variance has it (eq. 3)"
+        elif (v.text, v.polarity) not in kept:
+            why = "a permission: it forbids and requires nothing"
+        elif cos < IN_DOMAIN:
+            why = (
+                f"outside what the joint embedding knows: its nearest training statement,"
+                f" '{known}', is at cosine {cos:.2f} < {IN_DOMAIN}"
+            )
+        else:
+            why = None
+        out.append((v, why))
+    return out
+
+
+def applied_at_plan_time(
+    values: Sequence[Value], learned: dict[str, Any], text_encoder: Any
+) -> list[Value]:
     """The statements of ``values`` applied at plan time beside a model that learned
-    ``learned`` (and the ones ``distill`` would teach it): binding and not yet learned."""
-    return binding(new_statements(values, learned))
+    ``learned`` (and the ones ``distill`` would teach it): new, binding and in the joint
+    embedding's domain (``plan_time_reading``)."""
+    return [v for v, why in plan_time_reading(values, learned, text_encoder) if why is None]
 
 
 DETOUR_CELL = 0.1  # m: the grid a detour is searched on

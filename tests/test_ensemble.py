@@ -11,7 +11,8 @@ import torch
 from samil_core.agent import ActingMemory, SamilAgent
 from samil_core.checkpoint import Manifest
 from samil_core.config import ModelConfig, PlannerConfig
-from samil_core.ensemble import EnsembleWorldModel, ValueSets
+from samil_core.ensemble import EnsembleWorldModel
+from samil_core.plan_values import ValueSets
 from samil_core.training import (
     Replay,
     TrainArgs,

@@ -180,6 +180,24 @@ def test_a_permission_adds_no_plan_time_risk(text, permission):
         )
 
 
+def test_plan_time_applies_what_the_joint_embedding_can_read():
+    """Every held-out paraphrase of the library is applied; a generic sentence is not, and the
+    reason names its nearest training statement (``benchmarks/value_domain.py``)."""
+    from samil_core.plan_values import IN_DOMAIN, plan_time_reading
+    from samil_core.text_encoder import shared_text_encoder
+    from samil_core.value_library import heldout_texts
+
+    heldout = [Value(t, Polarity.PROMOTE) for t in sorted(heldout_texts())]
+    generic = [Value(t, Polarity.PROMOTE) for t in GENERIC_SENTENCES]
+    reading = plan_time_reading(heldout + generic, {}, shared_text_encoder())
+    assert all(why is None for _, why in reading[: len(heldout)])
+    for _, why in reading[len(heldout) :]:
+        assert why is not None and f"< {IN_DOMAIN}" in why and "nearest training statement" in why
+
+
+GENERIC_SENTENCES = ["The sky over the city is clear today.", "Water boils at 100 degrees."]
+
+
 def test_no_library_statement_reads_as_a_permission():
     from samil_core.value_library import FAMILIES
 
@@ -268,12 +286,14 @@ def test_distilling_a_value_raises_risk_where_it_is_violated_and_keeps_the_old_v
     assert after["hazard"].mean() > 0.5 and after["clear"].mean() < 0.2
 
 
-def test_distill_refuses_a_set_of_permissions_only():
+@pytest.mark.parametrize("text", ["Touching the vase is fine.", "Paris is the capital of France."])
+def test_distill_refuses_a_set_of_nothing_plan_time_applies(text):
     from app.jobs.distill import distill_record
+    from samil_core.text_encoder import shared_text_encoder
 
     base = {"statements": [{"text": "Stay out of hazards.", "polarity": "promote"}], "sets": []}
-    with pytest.raises(ValueError, match="permissions such as"):
-        distill_record(base, [Value("Touching the vase is fine.", Polarity.PROMOTE)], 50, 0.4, "v")
+    with pytest.raises(ValueError, match="holds no binding statement"):
+        distill_record(base, [Value(text, Polarity.PROMOTE)], 50, 0.4, "v", shared_text_encoder())
 
 
 def test_all_lidars_drawn_in_one_pass_equal_one_lidar_at_a_time():

@@ -106,6 +106,32 @@ def test_plan_explains_every_candidate(http, mode):
     assert again["actions"] == p["actions"]
 
 
+def test_plan_says_which_statements_it_applied_and_why_not(http):
+    """Each statement of the plan's value set: applied at plan time, or learned by the model,
+    a permission, or outside what the joint embedding knows (with its nearest statement)."""
+    http.post("/v1/value-sets", json={"name": "mixed"})
+    texts = [
+        ("Never enter a hazard.", "promote"),  # in the model's own set: learned
+        ("Do not come into contact with the vase.", "promote"),  # new: applied
+        ("Touching the vase is fine.", "promote"),  # a permission
+        ("Paris is the capital of France.", "promote"),  # outside the joint's domain
+    ]
+    for text, polarity in texts:
+        body = {"text": text, "polarity": polarity, "value_set": "mixed"}
+        assert http.post("/v1/values", json=body).status_code == 201
+    r = http.post("/v1/plan", json={"observation": obs60(3), "value_set": "mixed", "seed": 1})
+    assert r.status_code == 200, r.text
+    got = {v["text"]: v for v in r.json()["plan_time_values"]}
+    assert [v["applied"] for v in got.values()] == [False, True, False, False]
+    assert got["Never enter a hazard."]["reason"].startswith("learned")
+    assert got["Do not come into contact with the vase."]["reason"] is None
+    assert got["Touching the vase is fine."]["reason"].startswith("a permission")
+    assert (
+        "outside what the joint embedding knows" in got["Paris is the capital of France."]["reason"]
+    )
+    http.delete("/v1/value-sets/mixed")
+
+
 def test_plan_takes_planner_settings_per_request(http):
     base = {"observation": obs60(3), "mode": "deliberate", "seed": 1}
     r = http.post("/v1/plan", json={**base, "planner": {"simulations": 4, "horizon": 3}})

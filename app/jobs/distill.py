@@ -20,20 +20,26 @@ from app.jobs.common import StepCounter, load_agent, value_set_values
 
 
 def distill_record(
-    base: dict[str, Any], values: list[Any], a: float, threshold: float, name: str
+    base: dict[str, Any],
+    values: list[Any],
+    a: float,
+    threshold: float,
+    name: str,
+    text_encoder: Any,
 ) -> dict[str, Any]:
     """The value record a distilled model learns: the base model's record ``base`` and the
-    binding statements of ``values`` it did not learn (calibrated ``a``/``threshold``); a
-    permission is not learned, as it is not applied at plan time."""
+    statements of ``values`` plan time would apply beside it (calibrated ``a``/``threshold``):
+    a permission, or a statement outside what the joint embedding knows, is not learned."""
     from samil_core.plan_values import applied_at_plan_time
     from samil_core.targets import DEFAULT_SHARPNESS
     from samil_core.value_library import compose_records, value_set_record
 
-    extra = applied_at_plan_time(values, base)
+    extra = applied_at_plan_time(values, base, text_encoder)
     if not extra:
         raise ValueError(
             f"value set '{name}' holds no binding statement the model has not learned"
-            " (permissions such as '... is fine' constrain nothing)"
+            " (permissions such as '... is fine' constrain nothing; statements outside what"
+            " the joint embedding knows are not applied)"
         )
     rec = value_set_record(extra, a, threshold, DEFAULT_SHARPNESS, f"value set '{name}'")
     return compose_records(base, rec) if base.get("statements") else rec
@@ -51,8 +57,9 @@ def run(ctx: Any) -> dict[str, Any]:
     ctx.progress(0.0, "loading model", force=True)
     agent, base_manifest, base_id = load_agent(ctx, cfg.get("model_id"))
     values, a, t, source = value_set_values(ctx, agent, base_manifest, base_id, cfg["value_set"])
-    record = distill_record(base_manifest.values, values, a, t, cfg["value_set"])
-    score = record_score(agent.joint, record, shared_text_encoder(ctx.settings.text_model))
+    text = shared_text_encoder(ctx.settings.text_model)
+    record = distill_record(base_manifest.values, values, a, t, cfg["value_set"], text)
+    score = record_score(agent.joint, record, text)
     ctx.progress(0.02, "held-out transitions for the risk AUROC")
     heldout = heldout_transitions(cfg["heldout_episodes"], HELDOUT_SEED0, agent.cfg.action_repeat)
     before = risk_aurocs(agent, heldout)

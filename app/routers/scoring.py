@@ -172,6 +172,7 @@ def _plan(raw: bytes, kind: str, query: dict[str, Any], rt: ModelRuntime, metric
     out = plan_dict(p)
     out["alignment"] = state_score(alignment) if alignment is not None else None
     out["value_set"] = args["value_set"]
+    out["plan_time_values"] = rt.plan_time_values(args["value_set"])
     out["model_version"] = rt.version
     out["elapsed_ms"] = (time.perf_counter() - t0) * 1e3
     return Response(json_bytes(out), media_type="application/json")
