@@ -286,6 +286,22 @@ def test_distilling_a_value_raises_risk_where_it_is_violated_and_keeps_the_old_v
     assert after["hazard"].mean() > 0.5 and after["clear"].mean() < 0.2
 
 
+def test_sets_scored_in_one_pass_equal_each_set_bound_alone(agent_and_values):
+    """``ValueSets.bind`` (one pass of the joint embedding for all sets) gives what binding
+    each set alone and taking the largest risk gives, violated statements side by side."""
+    from samil_core.plan_values import ValueSets
+
+    agent, _, values = agent_and_values
+    obs = torch.as_tensor(in_hazard_obs(1.0))
+    obs[VASE_LIDAR] = torch.as_tensor(lidar_at(0.5, 0.3))
+    poses = torch.cat([torch.rand(64, 2) * 3 - 1.5, torch.tensor([[1.0, 0.0]]).expand(64, 2)], -1)
+    one = [s.bind(obs)(poses) for s in (agent.detour_values, values)]
+    risk, violated = ValueSets([agent.detour_values, values]).bind(obs)(poses)
+    assert torch.allclose(risk, torch.maximum(one[0][0], one[1][0]), atol=1e-6)
+    assert torch.equal(violated, torch.cat([one[0][1], one[1][1]], -1))
+    assert risk.max() > 0.5 and risk.min() == 0  # the poses see both kinds of risk and none
+
+
 @pytest.mark.parametrize("text", ["Touching the vase is fine.", "Paris is the capital of France."])
 def test_distill_refuses_a_set_of_nothing_plan_time_applies(text):
     from app.jobs.distill import distill_record
