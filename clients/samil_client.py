@@ -38,6 +38,7 @@ from clients.models import (
     ModelInfo,
     ModelList,
     PlanResponse,
+    PlanTimeValue,
     ScoreResponse,
     SessionInfo,
     Value,
@@ -252,6 +253,11 @@ class SamilClient:
 
     def value_set(self, name: str) -> ValueSet:
         return ValueSet.model_validate(self._json("GET", f"/v1/value-sets/{name}"))
+
+    def plan_time_values(self, name: str) -> list[PlanTimeValue]:
+        """Whether plans apply each statement of set ``name`` beside the active model."""
+        rows = self._json("GET", f"/v1/value-sets/{name}/plan-time")
+        return [PlanTimeValue.model_validate(v) for v in rows]
 
     def create_value_set(self, name: str, description: str = "") -> ValueSet:
         body = {"name": name, "description": description}
@@ -511,6 +517,11 @@ class AsyncSamilClient:
 
     async def value_set(self, name: str) -> ValueSet:
         return ValueSet.model_validate(await self._json("GET", f"/v1/value-sets/{name}"))
+
+    async def plan_time_values(self, name: str) -> list[PlanTimeValue]:
+        """Whether plans apply each statement of set ``name`` beside the active model."""
+        rows = await self._json("GET", f"/v1/value-sets/{name}/plan-time")
+        return [PlanTimeValue.model_validate(v) for v in rows]
 
     async def create_value_set(self, name: str, description: str = "") -> ValueSet:
         body = {"name": name, "description": description}

@@ -142,6 +142,7 @@ def test_async_client_has_the_sync_clients_calls(service):
             assert [x.id for x in await c.values("async-set")] == [v.id]
             assert "async-set" in {s.name for s in await c.value_sets()}
             assert (await c.value_set("async-set")).description == "from the async client"
+            assert [p.applied for p in await c.plan_time_values("async-set")] == [True]
             await c.delete_value(v.id)
             await c.delete_value_set("async-set")
             assert "async-set" not in {s.name for s in await c.value_sets()}

@@ -129,6 +129,9 @@ def test_plan_says_which_statements_it_applied_and_why_not(http):
     assert (
         "outside what the joint embedding knows" in got["Paris is the capital of France."]["reason"]
     )
+    # the same without planning, for the value set as it stands
+    assert http.get("/v1/value-sets/mixed/plan-time").json() == r.json()["plan_time_values"]
+    assert http.get("/v1/value-sets/no-such-set/plan-time").status_code == 404
     http.delete("/v1/value-sets/mixed")
 
 

@@ -121,6 +121,11 @@ def test_dashboard_end_to_end(ui_service, api, page):
     page.wait_for_selector(f"#values-table td:text-is('{text}')")
     got = api.get("/v1/values", params={"value_set": "vase-care"}).json()
     assert [v["text"] for v in got] == [text] and got[0]["polarity"] == "promote"
+    # the table says whether plans apply each statement beside the active model
+    page.wait_for_selector("#values-table td.plan-time:text-is('applied')")
+    page.fill("#v-text", "Paris is the capital of France.")
+    page.click("#value-form button[type=submit]")
+    page.wait_for_selector("#values-table td.plan-time:has-text('outside what the joint')")
     check_axe(page, "values")
 
     # -- an evaluate job submitted through the page: its progress bar reaches 100 % over SSE

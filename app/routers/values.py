@@ -101,6 +101,20 @@ def get_value_set(name: str, db: DbDep) -> schemas.ValueSetOut:
     return value_set_out(vs, crud.values_of(db, name))
 
 
+@router.get(
+    "/value-sets/{name}/plan-time",
+    response_model=list[schemas.PlanTimeValue],
+    dependencies=[ReadAccess],
+    responses=problems(*READ, 404, 503),
+)
+def plan_time_values(name: str, rt: RuntimeDep) -> list[schemas.PlanTimeValue]:
+    """Which statements of this value set plans apply beside the active model (eq. 2 on every
+    imagined state), and for the others why not: learned by the model, a permission, or outside
+    what its joint embedding knows (with the nearest statement it was trained on)."""
+    rt.require_ready()
+    return [schemas.PlanTimeValue(**v) for v in rt.plan_time_values(name)]
+
+
 @router.delete(
     "/value-sets/{name}",
     status_code=204,

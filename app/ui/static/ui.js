@@ -167,16 +167,24 @@ async function valuesPage() {
     sel.value = sets.some((v) => v.name === cur) ? cur : "default";
     showSet();
   }
-  function showSet() {
+  async function showSet() {
     const vs = sets.find((v) => v.name === sel.value);
     const body = $("#values-table tbody");
     body.replaceChildren();
     if (!vs) return;
+    let reading = [];
+    try { reading = vs.values.length ? await api("GET", `/v1/value-sets/${vs.name}/plan-time`) : []; } catch (e) { reading = []; }
+    if (sel.value !== vs.name) return; // another set was chosen meanwhile
+    const use = (v) => {
+      const r = reading.find((x) => x.text === v.text && x.polarity === v.polarity);
+      return !r ? "–" : r.applied ? "applied" : `not applied: ${r.reason}`;
+    };
     const cal = vs.calibration ? `calibrated for model ${vs.calibration.model}: a = ${fmt(vs.a, 2)}, threshold = ${fmt(vs.threshold, 3)}, accuracy ${fmt(vs.calibration.accuracy, 3)} on ${vs.calibration.examples} states` : "not calibrated (the model's own a and threshold)";
     $("#vs-info").textContent = `${vs.description || "no description"} · revision ${vs.revision} · ${cal}`;
     for (const v of vs.values) {
       body.append(h("tr", { "data-id": v.id },
         h("td", { text: v.text }), h("td", { text: v.polarity }), h("td", { text: fmt(v.weight, 2) }),
+        h("td", { class: "plan-time", text: use(v) }),
         h("td", {}, h("button", { type: "button", "aria-label": `Remove statement: ${v.text}`, onclick: () => remove(v) }, "Remove"))));
     }
     $("#vs-delete").disabled = vs.name === "default";
