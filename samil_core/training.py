@@ -576,6 +576,9 @@ class Run:
     env_steps: int = 0
     chunk: int = 0
     start: float = field(default_factory=time.time)
+    # CPU seconds, unlike wall seconds, do not count the time a run sits paused (SIGSTOP) or
+    # shares its core; None for a run resumed from a state that did not record them
+    cpu_start: float | None = field(default_factory=time.process_time)
     losses: dict[str, float] = field(default_factory=dict)
     values_record: dict[str, Any] = field(default_factory=dict)  # what the targets encode
 
@@ -595,6 +598,7 @@ class Run:
                 "replay": self.replay.state(),
                 "env_steps": self.env_steps,
                 "wall_s": time.time() - self.start,
+                "cpu_s": self.cpu_s,
                 "chunk": self.chunk,
                 "rng": self.rng,
                 "args": asdict(self.args),
@@ -603,8 +607,19 @@ class Run:
         )
         atomic_write_bytes(self.state_path, buf.getvalue())
 
+    @property
+    def cpu_s(self) -> float | None:
+        """CPU seconds of the run so far (every process of it), None when not known."""
+        return None if self.cpu_start is None else time.process_time() - self.cpu_start
+
     def log(self, row: dict[str, Any]) -> None:
-        row = {"env_steps": self.env_steps, "wall_s": round(time.time() - self.start, 1), **row}
+        cpu = self.cpu_s
+        row = {
+            "env_steps": self.env_steps,
+            "wall_s": round(time.time() - self.start, 1),
+            "cpu_s": None if cpu is None else round(cpu, 1),
+            **row,
+        }
         with open(self.out / "train_log.jsonl", "a") as f:
             f.write(json.dumps(row) + "\n")
 
@@ -645,6 +660,8 @@ def start_run(args: TrainArgs) -> Run:
         run.replay.load(st["replay"])
         run.env_steps, run.chunk, run.rng = st["env_steps"], st["chunk"], st["rng"]
         run.start = time.time() - st["wall_s"]
+        cpu = st.get("cpu_s")
+        run.cpu_start = None if cpu is None else time.process_time() - cpu
     return run
 
 
@@ -725,6 +742,7 @@ def final_evaluation(run: Run) -> dict[str, Any]:
         train_wall_s=round(t0 - run.start, 1),
         eval_wall_s=round(time.time() - t0, 1),
         wall_s=round(time.time() - run.start, 1),
+        cpu_s=None if run.cpu_s is None else round(run.cpu_s, 1),
         score_source=a.score_source,
         provenance=provenance(
             train_command(a),

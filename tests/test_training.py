@@ -277,8 +277,11 @@ def test_stages_explore_fit_world_model_and_goal_prior(tmp_path):
     assert run.env_steps == 1000 and run.replay.transitions == 250
 
     # resuming from state.pt (written after exploration) restores the counters and the replay
+    saved = torch.load(run.state_path, weights_only=False)
+    assert 0 < saved["cpu_s"] <= saved["wall_s"] + 0.5  # one thread: CPU time <= wall time
     resumed = start_run(args)
     assert resumed.env_steps == 1000 and resumed.replay.transitions == 250
+    assert resumed.cpu_s >= saved["cpu_s"]  # CPU seconds carry over a resume
     assert np.array_equal(resumed.replay.episodes[0]["obs"], ep["obs"])
     assert torch.equal(resumed.agent.encoder.standardizer.mean, run.agent.encoder.standardizer.mean)
 
