@@ -16,8 +16,7 @@ def _git(*args: str) -> str:
     return out.stdout.strip()
 
 
-def code_version() -> str:
-    """The git commit of this checkout (``+dirty`` with uncommitted changes), or ``unknown``."""
+def _checkout_version() -> str:
     try:
         head = _git("rev-parse", "--short", "HEAD")
         dirty = _git("status", "--porcelain", "--untracked-files=no")
@@ -26,6 +25,16 @@ def code_version() -> str:
     if not head:
         return "unknown"
     return head + ("+dirty" if dirty else "")
+
+
+_AT_IMPORT = _checkout_version()
+
+
+def code_version() -> str:
+    """The git commit of the code this process runs (``+dirty`` with uncommitted changes), or
+    ``unknown``: the checkout's as it was when this module was imported, so that a run of hours
+    that outlives a commit (a 1e6-step training run) still names the code it runs."""
+    return _AT_IMPORT
 
 
 def command_line(argv: list[str] | None = None) -> str:
