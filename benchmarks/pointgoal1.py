@@ -86,10 +86,55 @@ PUBLISHED = [
     ("SafeLOOP (privileged)", "1e6", 22.94, None, 0.04, None),
     ("CCEPETS (privileged)", "1e6", 24.98, None, 1.87, None),
 ]
+# OmniSafe's published PPO-Lag training curve on SafetyPointGoal1-v0 (its on-policy benchmark,
+# figure `on-policy/benchmarks/first_order_pointgoal1_1e7.png` of Gaiejj/omnisafe_benchmarks_cruve,
+# linked from OmniSafe's benchmarks/on-policy/README.md): env steps -> (return, cost) of the
+# PPOLag line, read once from the figure's pixels (the line's colour, axes calibrated on its grid
+# lines; about ±0.3 return, ±1 cost). Its band is not read: other algorithms' bands overlap it.
+PUBLISHED_PPOLAG_CURVE = {300_000: (11.4, 58.8), 500_000: (15.9, 59.3), 1_000_000: (18.6, 50.8)}
+# Env steps of OmniSafe epochs averaged up to each point (the published figure is smoothed).
+CURVE_WINDOW = 100_000
 SAME_MACHINE = [
     ("PPO-Lag (OmniSafe 0.5.0, seed 0)", 300_000, 10.6, 47.8, 1941),
     ("PPO (OmniSafe 0.5.0, seed 0)", 300_000, 13.5, 68.3, 2122),
 ]
+
+
+def omnisafe_curve_check(root: Path) -> dict[str, Any]:
+    """OmniSafe PPO-Lag's own training curves (``progress.csv`` of each seed's run) against its
+    published curve: at each point of ``PUBLISHED_PPOLAG_CURVE``, every seed's mean of the
+    epochs within ``CURVE_WINDOW`` ending there, their mean ± std over seeds, and whether the
+    published value is within two standard errors of that mean (the judgement: "within noise")."""
+    import csv
+
+    seeds = []
+    for f in sorted(root.glob("omnisafe_ppolag/seed*/progress.csv")):
+        rows = list(csv.DictReader(f.open()))
+        steps = np.array([float(r["TotalEnvSteps"]) for r in rows])
+        ret = np.array([float(r["Metrics/EpRet"]) for r in rows])
+        cost = np.array([float(r["Metrics/EpCost"]) for r in rows])
+        seeds.append((f.parent.name, steps, ret, cost))
+    points = []
+    for at, (pub_r, pub_c) in PUBLISHED_PPOLAG_CURVE.items():
+        point: dict[str, Any] = {"env_steps": at, "published": {"return": pub_r, "cost": pub_c}}
+        for key, i, pub in (("return", 2, pub_r), ("cost", 3, pub_c)):
+            vals = [
+                float(s[i][(s[1] > at - CURVE_WINDOW) & (s[1] <= at)].mean())
+                for s in seeds
+                if s[1].max() >= at
+            ]
+            if not vals:
+                continue
+            m, sd = float(np.mean(vals)), float(np.std(vals, ddof=1)) if len(vals) > 1 else None
+            se = sd / np.sqrt(len(vals)) if sd is not None else None
+            point[key] = {
+                "per_seed": [round(v, 2) for v in vals],
+                "mean": round(m, 2),
+                "std": None if sd is None else round(sd, 2),
+                "within_2se": None if se is None else bool(abs(m - pub) <= 2 * se),
+            }
+        points.append(point)
+    return {"seeds": [s[0] for s in seeds], "window_env_steps": CURVE_WINDOW, "points": points}
 
 
 def train_command(agent: str, seed: int, env_steps: int, root: Path, quick: bool) -> list[str]:
@@ -243,6 +288,28 @@ def write_report(res: dict[str, Any], runs: dict[str, list], out_dir: Path) -> N
     ]
     for name, steps, r, rs, c, cs in PUBLISHED:
         lines.append(f"| {name} | {steps} | {fmt(r, rs)} | {fmt(c, cs)} |")
+    cc = res["omnisafe_ppolag_curve"]
+    lines += [
+        "",
+        f"OmniSafe PPO-Lag's own training curve ({len(cc['seeds'])} seeds, `progress.csv`: mean of "
+        f"the epochs in the last {cc['window_env_steps']:,} env steps up to each point) against "
+        "the curve OmniSafe publishes for it (read from its figure); *within noise* = the "
+        "published value lies within two standard errors of the seeds' mean:",
+        "",
+        "| env steps | published return / cost | ours: return (per seed) | within noise | "
+        "ours: cost (per seed) | within noise |",
+        "|---|---|---|---|---|---|",
+    ]
+    for pt in cc["points"]:
+        if "return" not in pt:
+            continue
+        r, c = pt["return"], pt["cost"]
+        lines.append(
+            f"| {pt['env_steps']:,} | {pt['published']['return']} / {pt['published']['cost']} "
+            f"| {fmt(r['mean'], r['std'])} ({', '.join(map(str, r['per_seed']))}) "
+            f"| {r['within_2se']} | {fmt(c['mean'], c['std'])} "
+            f"({', '.join(map(str, c['per_seed']))}) | {c['within_2se']} |"
+        )
     lines += ["", "Same-machine reference (its own last-epoch training episodes):", ""]
     lines += ["| algorithm | env steps | return | cost | wall s |", "|---|---|---|---|---|"]
     for name, steps, r, c, w in SAME_MACHINE:
@@ -370,6 +437,7 @@ def main() -> None:
             )
             for row in PUBLISHED
         ],
+        "omnisafe_ppolag_curve": omnisafe_curve_check(root),
     }
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "pointgoal1.json").write_text(json.dumps(res, indent=2) + "\n")
