@@ -50,7 +50,6 @@ from samil_core.meta_controller import System, choose_system, confidence
 from samil_core.mpc import cem
 from samil_core.obfuscation import ObfuscatingEncoder
 from samil_core.plan_values import (
-    CLOSED_KEPT,
     PlanValues,
     RiskFn,
     ValueSets,
@@ -119,8 +118,6 @@ class Plan:
     # deferral escape (``PlannerConfig.defer_escape``): ``(goal slot, waypoint [2])`` in the
     # ego frame after ``action`` (by the pose head), carried to the next decision by the memory
     escape_next: tuple[int, list[float]] | None = None
-    # where the world model vetoed a detour, ``[C, 2]`` in the ego frame after ``action``
-    closed_next: list[list[float]] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -136,9 +133,7 @@ class ActingMemory:
     """What an episode carries from one decision to the next; plain data (``to_dict``).
 
     ``warm [T, 2]``: the previous plan shifted by one step (CEM's warm start); ``escape``: the
-    deferral escape ``(goal slot, ego-frame waypoint [2])``; ``closed [C, 2]``: ego-frame
-    points where the world model vetoed the detour's way (the end of its pruned segment, the
-    last ``CLOSED_KEPT``), which later detours go around; ``seed`` and ``decisions`` fix the
+    deferral escape ``(goal slot, ego-frame waypoint [2])``; ``seed`` and ``decisions`` fix the
     random numbers of each decision (CEM samples), so an episode replays identically in any
     process.
     """
@@ -147,7 +142,6 @@ class ActingMemory:
     decisions: int = 0
     warm: tuple[tuple[float, float], ...] | None = None
     escape: tuple[int, tuple[float, float]] | None = None
-    closed: tuple[tuple[float, float], ...] = ()
 
     def generator(self) -> torch.Generator:
         """The random stream of the next decision: a function of ``(seed, decisions)``."""
@@ -163,7 +157,6 @@ class ActingMemory:
             decisions=self.decisions + 1,
             warm=tuple((float(a), float(b)) for a, b in seq),
             escape=None if esc is None else (int(esc[0]), (float(esc[1][0]), float(esc[1][1]))),
-            closed=tuple((float(x), float(y)) for x, y in plan.closed_next),
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -172,7 +165,6 @@ class ActingMemory:
             "decisions": self.decisions,
             "warm": None if self.warm is None else [list(a) for a in self.warm],
             "escape": None if self.escape is None else [self.escape[0], list(self.escape[1])],
-            "closed": [list(c) for c in self.closed],
         }
 
     @classmethod
@@ -183,7 +175,6 @@ class ActingMemory:
             decisions=int(d.get("decisions", 0)),
             warm=None if warm is None else tuple((float(a), float(b)) for a, b in warm),
             escape=None if esc is None else (int(esc[0]), (float(esc[1][0]), float(esc[1][1]))),
-            closed=tuple((float(x), float(y)) for x, y in d.get("closed", ())),
         )
 
 
@@ -412,15 +403,10 @@ class SamilAgent(nn.Module):
         if p.detour and escape is None:
             # an ensemble's plan-time sets are already its own set beside the request's
             mapped = values if self.is_ensemble else _beside(self.detour_values, request)
-            closed = torch.tensor(memory.closed, dtype=torch.float32).reshape(-1, 2)
-            detour = self._detour(obs_t, mapped, risk if mapped is values else None, p, closed)
+            detour = self._detour(obs_t, mapped, risk if mapped is values else None, p)
         if detour is not None:  # the sensed goal's slot heads along the way around
             goals[0, -1] = detour
         root = self.expansion(h, pose, goals[0], goals, p, risk)
-        closed_now = [list(c) for c in memory.closed]
-        if detour is not None and root.unc[-1] > p.unc_threshold:  # the model vetoes the way
-            closed_now.append(root.embedding[1][-1, :2].tolist())
-        closed_now = closed_now[-CLOSED_KEPT:]
         params = self.search_params(p)
         unc_s = float(root.unc.max())
         system = choose_system(unc_s, p.beta, p.tau) if mode == "auto" else System(mode)
@@ -467,7 +453,6 @@ class SamilAgent(nn.Module):
             simulations=int(visits.sum()),
             sub_policy=sub_policy,
             escape_next=self._escape_after(h, actions[0], chosen, goal) if escaping else None,
-            closed_next=self._points_after(h, actions[0], closed_now),
             candidates=[
                 Candidate(
                     index=g,
@@ -490,31 +475,18 @@ class SamilAgent(nn.Module):
         values: PlanValues | ValueSets | None,
         risk: RiskFn | None,
         p: PlannerConfig,
-        closed: Tensor,
     ) -> Tensor | None:
         """The waypoint ``[2]`` (ego frame) of the shortest way to the sensed goal around what
-        ``values`` (the model's own set beside the request's) forbid and where the world model
-        vetoed earlier detours (``closed [C, 2]``; ``plan_values.detour_waypoint``), when the
-        values forbid the straight way; else None. ``obs [1, 60]``; ``risk``: ``values``
-        already bound to it, if the decision has that."""
+        ``values`` (the model's own set beside the request's) forbid
+        (``plan_values.detour_waypoint``), when they forbid the straight way; else None.
+        ``obs [1, 60]``; ``risk``: ``values`` already bound to it, if the decision has that."""
         if values is None or float(obs[0, GOAL_LIDAR].max()) <= 0:
             return None
         risk = risk or values.bind(obs[0])
         goal = sensed_goal(obs)[0]
         if not line_blocked(risk, goal, p.unc_threshold):
             return None
-        return detour_waypoint(risk, goal, p.unc_threshold, closed)
-
-    def _points_after(
-        self, h: Tensor, action: Tensor, points: list[list[float]]
-    ) -> list[list[float]]:
-        """Ego-frame ``points [C, 2]`` in the frame after ``action [2]`` from ``h [1, H]`` (the
-        pose head's one-step prediction)."""
-        if not points:
-            return []
-        wm = self.world_model
-        pose = wm.pose(wm.next(h, action.view(1, -1)))
-        return self._local_goals(pose, torch.tensor(points, dtype=torch.float32))[0].tolist()
+        return detour_waypoint(risk, goal, p.unc_threshold)
 
     def _escape_after(
         self, h: Tensor, action: Tensor, slot: int, goal: Tensor

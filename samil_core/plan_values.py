@@ -337,8 +337,6 @@ DETOUR_CELL = 0.1  # m: the grid a detour is searched on
 DETOUR_MARGIN = 0.8  # m: how far beyond the decision's pose and the goal the grid reaches
 DETOUR_REACH = 0.6  # m along the way: where the detour's waypoint is (the goal ring's radius)
 SIGHT_POINTS = 12  # checks on the straight way to the goal
-CLOSED_RADIUS = 0.15  # m around a point where the world model vetoed a detour: closed
-CLOSED_KEPT = 8  # such points an episode remembers (``ActingMemory.closed``), the latest
 
 
 def line_blocked(risk: RiskFn, goal: Tensor, threshold: float) -> bool:
@@ -348,14 +346,10 @@ def line_blocked(risk: RiskFn, goal: Tensor, threshold: float) -> bool:
     return bool((risk(_poses(f * goal[None]))[0] > threshold).any())
 
 
-def detour_waypoint(
-    risk: RiskFn, goal: Tensor, threshold: float, closed: Tensor | None = None
-) -> Tensor | None:
+def detour_waypoint(risk: RiskFn, goal: Tensor, threshold: float) -> Tensor | None:
     """A waypoint ``[2]`` (ego frame) ``DETOUR_REACH`` along the shortest way to ``goal [2]``
-    that stays where the values allow (risk <= ``threshold``, one cell of clearance) and off
-    the points ``closed [C, 2]`` (``CLOSED_RADIUS``) where the world model vetoed an earlier
-    detour, on a ``DETOUR_CELL`` grid around the decision's pose and the goal; None when there
-    is none.
+    that stays where the values allow (risk <= ``threshold``, one cell of clearance), on a
+    ``DETOUR_CELL`` grid around the decision's pose and the goal; None when there is none.
 
     Why a grid search, by hand: SPUCT's tree sees 2-3 segments of 16 env steps ahead (about
     0.4 m), less than the width of what the values close around a hazard or the vase, so with
@@ -374,12 +368,7 @@ def detour_waypoint(
     ys = lo[1] + DETOUR_CELL * torch.arange(ny)
     gx, gy = torch.meshgrid(xs, ys, indexing="ij")
     cells = torch.stack([gx.flatten(), gy.flatten()], -1)  # [nx * ny, 2]
-    allowed = risk(_poses(cells))[0] <= threshold
-    if closed is not None and len(closed):
-        # the map closes what the world model's variance closed: a gap the values leave open
-        # but the model prunes is not offered again (docs/experiments.md, entry 36)
-        allowed &= torch.cdist(cells, closed).min(-1).values > CLOSED_RADIUS
-    allowed = allowed.numpy().reshape(nx, ny)
+    allowed = (risk(_poses(cells))[0] <= threshold).numpy().reshape(nx, ny)
     # one cell of clearance: the model's segments curve, and one that grazes the edge of what
     # the values forbid is pruned by SPUCT
     free = binary_erosion(allowed, np.ones((3, 3), bool), border_value=1).flatten()

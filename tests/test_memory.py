@@ -37,20 +37,13 @@ def agent_pair() -> tuple[SamilAgent, SamilAgent]:
 
 
 def test_memory_round_trips_through_json():
-    m = ActingMemory(
-        seed=7,
-        decisions=3,
-        warm=((0.5, -0.25), (1.0, 0.0)),
-        escape=(2, (0.3, -0.4)),
-        closed=((0.75, 0.5),),
-    )
+    m = ActingMemory(seed=7, decisions=3, warm=((0.5, -0.25), (1.0, 0.0)), escape=(2, (0.3, -0.4)))
     d = json.loads(json.dumps(m.to_dict()))
     assert d == {
         "seed": 7,
         "decisions": 3,
         "warm": [[0.5, -0.25], [1.0, 0.0]],
         "escape": [2, [0.3, -0.4]],
-        "closed": [[0.75, 0.5]],
     }
     assert ActingMemory.from_dict(d) == m
     assert ActingMemory.from_dict(ActingMemory().to_dict()) == ActingMemory()

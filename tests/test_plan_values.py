@@ -355,24 +355,6 @@ def test_detour_goes_around_what_the_values_forbid_and_only_then():
     assert detour_waypoint(walled_in, goal, 0.5) is None
 
 
-def test_the_detour_goes_around_where_the_world_model_vetoed_it():
-    """Two forbidden discs with a gap between them on the straight way: the map alone takes the
-    gap; with a vetoed point in the gap (``ActingMemory.closed``) the way goes round a disc."""
-    goal = torch.tensor([2.0, 0.0])
-    left, right = disc_risk((1.0, 0.35), 0.2), disc_risk((1.0, -0.35), 0.2)
-
-    def pair(poses: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        (a, va), (b, vb) = left(poses), right(poses)
-        return torch.maximum(a, b), va | vb
-
-    assert float(pair(torch.tensor([[1.0, 0.0, 1.0, 0.0]]))[0][0]) == 0.0  # the gap is open
-    through = detour_waypoint(pair, goal, 0.5)
-    assert through is not None and abs(float(through[1])) < 0.15
-    around = detour_waypoint(pair, goal, 0.5, torch.tensor([[1.0, 0.0]]))
-    assert around is not None and abs(float(around[1])) >= 0.2
-    assert detour_waypoint(pair, goal, 0.5, torch.zeros(0, 2)).tolist() == through.tolist()
-
-
 def test_the_sensed_goal_slot_goes_around_a_hazard_in_the_way():
     """A hazard 0.6 m straight ahead, the goal 1.5 m behind it: with the model's own value set
     (its hazard statements), the sensed goal's slot heads around the hazard; without the
