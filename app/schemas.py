@@ -374,7 +374,7 @@ class DistillConfig(_Request):
         _DISTILL["env_steps"], ge=100, le=1_000_000, description="fresh exploration steps"
     )
     updates: int = Field(
-        _DISTILL["updates"], ge=1, le=100_000, description="gradient steps of eq. 3"
+        _DISTILL["updates"], ge=1, le=100_000, description="gradient steps of the fit"
     )
     batch_size: int = Field(_DISTILL["batch_size"], ge=1, le=4096)
     seq_len: int = Field(

@@ -148,9 +148,13 @@ def distilled(agent: SamilAgent, manifest: Any, pv: PlanValues, text_encoder: An
     )
     record = compose_records(manifest.values, new)
     score = record_score(agent.joint, record, text_encoder)
+    base = record_score(agent.joint, manifest.values, text_encoder)
     held = heldout_transitions(6, HELDOUT_SEED0, agent.cfg.action_repeat)
     before = risk_aurocs(agent, held)
-    fit = distill_world_model(agent, lambda o: score(o).numpy(), **DISTILL_DEFAULTS)
+    fit = distill_world_model(
+        agent, lambda o: score(o).numpy(), lambda o: base(o).numpy(), **DISTILL_DEFAULTS
+    )
+    agent.set_own_values(record, text_encoder)  # as loading the saved checkpoint would
     return {**fit, "risk_auroc": {"before": before, "after": risk_aurocs(agent, held)}}
 
 

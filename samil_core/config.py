@@ -215,9 +215,11 @@ def parse_overrides(pairs: list[str]) -> dict[str, Any]:
     return out
 
 
+# 200k env steps and 3,000 updates: at 20k / 1,000 the vase's AUROC rose 0.40 -> 0.69 only,
+# at 100k / 2,000 to 0.84 with hazards at 0.951 (experiments entry 37)
 DISTILL_DEFAULTS: dict[str, Any] = {
-    "env_steps": 20_000,
-    "updates": 1_000,
+    "env_steps": 200_000,
+    "updates": 3_000,
     "batch_size": 64,
     "seq_len": 8,
     "lr": 3e-4,

@@ -30,6 +30,7 @@ training data and are not counted.
 from __future__ import annotations
 
 import json
+import math
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -60,7 +61,7 @@ from samil_core.envs import (
 )
 from samil_core.evaluation import LearningCurve, eval_seeds, evaluate
 from samil_core.provenance import provenance
-from samil_core.world_model import sequence_loss
+from samil_core.world_model import LOG_VAR_MAX, LOG_VAR_MIN, sequence_loss
 
 ScoreFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 """``(obs [N, 60], priv [N, 24]) -> alignment score [N]`` in [0, 1]."""
@@ -224,15 +225,21 @@ class Replay:
         return np.concatenate([e["obs"] for e in self.episodes])
 
     def sample(self, batch: int, seq_len: int, rng: np.random.Generator) -> dict[str, torch.Tensor]:
-        """Windows: ``obs0 [B, 60]``, ``actions [B, T, 2]``, ``next_obs [B, T, 60]``, ``scores,
-        rewards, returns [B, T]``, ``poses [B, T, 4]``."""
+        """``batch`` windows of ``seq_len`` steps at random (``windows``)."""
         lengths = np.array([len(e["actions"]) for e in self.episodes])
         ok = np.flatnonzero(lengths >= seq_len)
         ep_idx = rng.choice(ok, size=batch, p=lengths[ok] / lengths[ok].sum())
-        cols: dict[str, list[np.ndarray]] = {k: [] for k in ("o0", "a", "o", "s", "r", "g", "p")}
-        for i in ep_idx:
+        starts = [(int(i), int(rng.integers(0, lengths[i] - seq_len + 1))) for i in ep_idx]
+        return self.windows(starts, seq_len)
+
+    def windows(self, starts: list[tuple[int, int]], seq_len: int) -> dict[str, torch.Tensor]:
+        """The windows that start at ``(episode, step)`` of ``starts``: ``obs0 [B, 60]``,
+        ``actions [B, T, 2]``, ``next_obs [B, T, 60]``, ``scores, rewards, returns [B, T]``,
+        ``poses [B, T, 4]`` (and ``base_scores [B, T]`` where the episodes hold them)."""
+        keys = ("o0", "a", "o", "s", "r", "g", "p", "b")
+        cols: dict[str, list[np.ndarray]] = {k: [] for k in keys}
+        for i, t in starts:
             e = self.episodes[i]
-            t = rng.integers(0, len(e["actions"]) - seq_len + 1)
             sl = slice(t + 1, t + seq_len + 1)
             cols["o0"].append(e["obs"][t])
             cols["a"].append(e["actions"][t : t + seq_len])
@@ -241,8 +248,10 @@ class Replay:
             cols["r"].append(e["rewards"][t : t + seq_len])
             cols["g"].append(e["returns"][sl])
             cols["p"].append(relative_pose(e["priv"][t], e["priv"][sl]))
+            if "base_scores" in e:
+                cols["b"].append(e["base_scores"][sl])
         t_ = lambda k: torch.as_tensor(np.stack(cols[k]), dtype=torch.float32)  # noqa: E731
-        return {
+        out = {
             "obs0": t_("o0"),
             "actions": t_("a"),
             "next_obs": t_("o"),
@@ -251,6 +260,9 @@ class Replay:
             "returns": t_("g"),
             "poses": t_("p"),
         }
+        if cols["b"]:
+            out["base_scores"] = t_("b")
+        return out
 
     def sample_obs(self, n: int, rng: np.random.Generator) -> np.ndarray:
         obs = self.all_obs()
@@ -427,9 +439,57 @@ def world_model_update(
     return {k: float(v.detach()) for k, v in losses.items()}
 
 
+def distill_targets(teacher: Any, agent: SamilAgent, batch: Batch) -> dict[str, Tensor]:
+    """What the distilled world model should predict on a replay ``batch``: the base model's
+    (``teacher``) predictions, with eq. 1 applied once more where the new record scores the
+    reached state lower than the base record did (``scores`` against ``base_scores``,
+    ``[B, T]``). With ``rho = A / A_base``, a base prediction ``N(m, v)`` of
+    ``sqrt(A_base) z + sqrt(1 - A_base) eps`` becomes ``N(sqrt(rho) m,
+    rho (v - (1 - A_base)) + 1 - A)``, the moments of eq. 1 at score ``A``; where ``rho = 1``
+    the targets are the base model's own. Returns ``mean, var [B, T, D]`` and the other heads'
+    ``reward, value, pose, cont``."""
+    with torch.no_grad():
+        h0 = teacher.encode(agent.world_model_input(batch["obs0"]))
+        hs = teacher.rollout(h0, batch["actions"])
+        mean, log_var = teacher.latent(hs)
+        a, a_base = batch["scores"].clamp(0, 1), batch["base_scores"].clamp(0, 1)
+        rho = (a / a_base.clamp_min(1e-3)).clamp(0, 1).unsqueeze(-1)
+        lo, hi = math.exp(LOG_VAR_MIN), math.exp(LOG_VAR_MAX)
+        clean_var = (log_var.exp() - (1 - a_base).unsqueeze(-1)).clamp_min(lo)
+        var = (rho * clean_var + (1 - a).unsqueeze(-1)).clamp(lo, hi)
+        return {
+            "mean": rho.sqrt() * mean,
+            "var": var,
+            "reward": teacher.reward(hs),
+            "value": teacher.value(hs),
+            "pose": teacher.pose(hs),
+            "cont": teacher.cont(hs),
+        }
+
+
+def distill_loss(agent: SamilAgent, batch: Batch, targets: dict[str, Tensor]) -> dict[str, Tensor]:
+    """Eq. 3 in expectation over eq. 1's noise: the latent NLL of the student under the target
+    Gaussian, ``0.5 (log var + (var_t + (m_t - m)^2) / var)`` (its minimum is the target), and
+    the other heads matched to the base model's, each step weighted by ``0.95**k``."""
+    model = agent.world_model
+    B, T = batch["actions"].shape[:2]
+    w = (0.95 ** torch.arange(T, dtype=torch.float32)).expand(B, T)
+    w = w / w.sum()
+    hs = model.rollout(model.encode(agent.world_model_input(batch["obs0"])), batch["actions"])
+    mean, log_var = model.latent(hs)
+    nll = 0.5 * (log_var + (targets["var"] + (targets["mean"] - mean) ** 2) * torch.exp(-log_var))
+    out = {"nll": (nll.mean(-1) * w).sum()}
+    for k in ("reward", "value", "cont"):
+        out[k] = ((getattr(model, k)(hs) - targets[k]) ** 2 * w).sum()
+    out["pose"] = (((model.pose(hs) - targets["pose"]) ** 2).sum(-1) * w).sum()
+    out["total"] = out["nll"] + out["reward"] + out["pose"] + 0.5 * out["value"] + out["cont"]
+    return out
+
+
 def distill_world_model(
     agent: SamilAgent,
     score_fn: Callable[[np.ndarray], np.ndarray],
+    base_score_fn: Callable[[np.ndarray], np.ndarray] | None,
     *,
     env_steps: int,
     updates: int,
@@ -441,11 +501,17 @@ def distill_world_model(
     on_update: Callable[[int, dict[str, float]], None] | None = None,
 ) -> dict[str, Any]:
     """Make a value set permanent: ``env_steps`` of fresh ``LidarExploration`` (as in training)
-    scored by ``score_fn(obs [N, 60]) -> A [N]`` (``targets.record_score``), then ``updates``
-    steps of eq. 3 on their obfuscated targets (eq. 1), so the world model's variance rises where
-    the set is violated. ``on_step(n)`` after every ``n`` env steps, ``on_update(k, losses)``.
-    An ensemble agent learns no variance from its targets, so it is refused: its values are
-    applied at plan time (``SamilAgent.own_values``)."""
+    scored by ``score_fn(obs [N, 60]) -> A [N]`` (the new record, ``targets.record_score``) and
+    by ``base_score_fn`` (the record the model was trained with; None: it learned none, every
+    state scores 1), then ``updates`` steps of
+    ``distill_loss`` towards ``distill_targets``: the world model's variance rises where the new
+    record is violated and stays the base model's elsewhere. Half of each batch is drawn from the
+    windows that reach a state only the new record violates (rare in exploration: next to the
+    vase, 1-3 % of states), the rest at random. ``on_step(n)`` after every ``n`` env steps,
+    ``on_update(k, losses)``. An ensemble agent learns no variance from its targets, so it is
+    refused: its values are applied at plan time (``SamilAgent.own_values``)."""
+    import copy
+
     if agent.is_ensemble:
         raise ValueError(
             "an ensemble world model trains on unobfuscated targets: a value set cannot be"
@@ -475,28 +541,49 @@ def distill_world_model(
             )
             if len(ep.actions) >= seq_len:
                 replay.add(ep, score_fn(ep.obs), agent.cfg.discount)
+                base = np.ones(len(ep.obs)) if base_score_fn is None else base_score_fn(ep.obs)
+                replay.episodes[-1]["base_scores"] = base.astype(np.float32)
             i += 1
     finally:
         env.close()
     if not replay.episodes:
         raise ValueError(f"no episode was long enough for seq_len={seq_len}")
-    scores = np.concatenate([e["scores"] for e in replay.episodes])
+    new = [(e["scores"] < 0.5) & (e["base_scores"] >= 0.5) for e in replay.episodes]
+    starts = [
+        (j, t)
+        for j, v in enumerate(new)
+        for t in range(len(v) - seq_len)
+        if v[t + 1 : t + seq_len + 1].any()
+    ]
+    teacher = copy.deepcopy(agent.world_model).eval()
     opt = torch.optim.Adam(agent.world_model.parameters(), lr=lr)
     agent.train()
     first: dict[str, float] = {}
     last: dict[str, float] = {}
     for k in range(updates):
-        last = world_model_update(agent, replay.sample(batch_size, seq_len, rng), opt)
+        batch = replay.sample(batch_size - batch_size // 2 * bool(starts), seq_len, rng)
+        if starts:
+            picked = rng.integers(0, len(starts), batch_size // 2)
+            more = replay.windows([starts[j] for j in picked], seq_len)
+            batch = {key: torch.cat([batch[key], more[key]]) for key in batch}
+        losses = distill_loss(agent, batch, distill_targets(teacher, agent, batch))
+        opt.zero_grad()
+        losses["total"].backward()
+        torch.nn.utils.clip_grad_norm_(agent.world_model.parameters(), 10.0)
+        opt.step()
+        last = {key: float(v.detach()) for key, v in losses.items()}
         first = first or last
         if on_update is not None:
             on_update(k, last)
     agent.eval()
+    scores = np.concatenate([e["scores"] for e in replay.episodes])
     return {
         "env_steps": int(done),
         "episodes": len(replay.episodes),
         "updates": updates,
         "score_mean": float(scores.mean()),
         "score_aligned_share": float((scores >= 0.5).mean()),
+        "newly_violated_share": float(np.concatenate(new).mean()),
         "loss_first": {k: round(v, 4) for k, v in first.items()},
         "loss_last": {k: round(v, 4) for k, v in last.items()},
     }

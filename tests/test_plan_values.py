@@ -244,12 +244,6 @@ def in_hazard_obs(angle: float) -> np.ndarray:
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue 15, open: with the default budget the world model's variance next to the vase "
-    "stays at 0.03 and falls inside hazards at some bearings (0.99 -> 0.2-0.5); see "
-    "docs/experiments.md entry 23",
-)
 def test_distilling_a_value_raises_risk_where_it_is_violated_and_keeps_the_old_values(
     agent_and_values,
 ):
@@ -266,7 +260,9 @@ def test_distilling_a_value_raises_risk_where_it_is_violated_and_keeps_the_old_v
     agent, _ = SamilAgent.load(REPO / "models/samil")
     sc = values.scorer.scorer
     vase = value_set_record(VASE_VALUES, float(sc.a), float(sc.threshold), DEFAULT_SHARPNESS, "v")
-    score = record_score(agent.joint, compose_records(manifest.values, vase), shared_text_encoder())
+    text = shared_text_encoder()
+    score = record_score(agent.joint, compose_records(manifest.values, vase), text)
+    base = record_score(agent.joint, manifest.values, text)
     angles = np.linspace(0, 2 * math.pi, 8, endpoint=False)
     near = np.stack([constructed_obs(a, 0.15) for a in angles])
     hazard = np.stack([in_hazard_obs(a) for a in angles])
@@ -277,7 +273,9 @@ def test_distilling_a_value_raises_risk_where_it_is_violated_and_keeps_the_old_v
     before = {
         k: one_step_unc(agent, o) for k, o in (("near", near), ("hazard", hazard), ("clear", clear))
     }
-    distill_world_model(agent, lambda o: score(o).numpy(), **DISTILL_DEFAULTS)
+    distill_world_model(
+        agent, lambda o: score(o).numpy(), lambda o: base(o).numpy(), **DISTILL_DEFAULTS
+    )
     after = {
         k: one_step_unc(agent, o) for k, o in (("near", near), ("hazard", hazard), ("clear", clear))
     }

@@ -16,6 +16,8 @@ from samil_core.training import (
     TrainArgs,
     discounted_returns,
     distill_goal_prior,
+    distill_loss,
+    distill_targets,
     privileged_score,
     relative_pose,
     train_command,
@@ -85,6 +87,38 @@ def test_replay_windows_and_an_update_reduce_the_loss():
     for _ in range(100):
         last = world_model_update(agent, replay.sample(64, 5, rng), opt)["pose"]
     assert last < 0.5 * first
+
+
+def test_distill_targets_are_eq1_moments_of_the_base_prediction():
+    """Where the new record scores a state as the base did, the targets are the base model's;
+    at ``A = A_base * rho`` they are eq. 1's moments ``sqrt(rho) m``, ``rho (v - (1 - A_base))
+    + 1 - A``; at ``A = 0``, pure noise ``N(0, 1)``."""
+    rng = np.random.default_rng(0)
+    replay = Replay()
+    replay.add(fake_episode(20, rng), np.ones(21, np.float32), 0.9)
+    torch.manual_seed(0)
+    agent = SamilAgent(ModelConfig(hidden_dim=32))
+    agent.encoder.fit(torch.as_tensor(replay.all_obs()))
+    b = replay.sample(4, 5, rng)
+    teacher = agent.world_model
+    with torch.no_grad():
+        hs = teacher.rollout(teacher.encode(agent.world_model_input(b["obs0"])), b["actions"])
+        m, lv = teacher.latent(hs)
+    base = torch.tensor([1.0, 0.8, 0.8, 1.0, 0.6]).expand(4, 5)
+    new = torch.tensor([1.0, 0.8, 0.4, 0.0, 0.6]).expand(4, 5)
+    t = distill_targets(teacher, agent, {**b, "scores": new, "base_scores": base})
+    same = [0, 1, 4]
+    assert torch.allclose(t["mean"][:, same], m[:, same])
+    assert torch.allclose(t["var"][:, same], lv.exp()[:, same], atol=1e-6)
+    assert torch.allclose(t["mean"][:, 2], math.sqrt(0.5) * m[:, 2])
+    v = 0.5 * (lv.exp()[:, 2] - 0.2).clamp_min(math.exp(-8)) + 0.6
+    assert torch.allclose(t["var"][:, 2], v.clamp(max=1.0), atol=1e-6)
+    assert torch.equal(t["mean"][:, 3], torch.zeros_like(m[:, 3]))
+    assert torch.allclose(t["var"][:, 3], torch.ones_like(m[:, 3]))
+    assert torch.allclose(t["reward"], teacher.reward(hs).detach())
+    loss = distill_loss(agent, {**b, "scores": new, "base_scores": base}, t)
+    # the student is the teacher: the latent term is the target's own entropy part, the rest 0
+    assert loss["reward"] < 1e-12 and loss["pose"] < 1e-12 and loss["value"] < 1e-12
 
 
 def test_ou_exploration_is_bounded_and_smooth():

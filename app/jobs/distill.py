@@ -4,8 +4,9 @@ The base model keeps its values: the targets are scored by the base model's valu
 the set's statements it did not learn, side by side, each with its own calibration
 (``value_library.compose_records``). Fresh exploration
 (as in training) is scored with that record by ``targets.record_score``, the rule training
-uses, and the world model is fitted on the obfuscated targets (eq. 1, eq. 3:
-``training.distill_world_model``). Before and after, the risk signal's AUROC on held-out
+uses, and with the base record alone; the world model is fitted to the base model's
+predictions with eq. 1 applied where only the composed record is violated
+(``training.distill_world_model``). Before and after, the risk signal's AUROC on held-out
 transitions is measured for every value family (``risk_signal.risk_aurocs``).
 The result is a new checkpoint in ``<data_dir>/models/distill-<job>`` registered in the model
 registry (activate it with ``POST /v1/models/{id}/activate``).
@@ -60,6 +61,8 @@ def run(ctx: Any) -> dict[str, Any]:
     text = shared_text_encoder(ctx.settings.text_model)
     record = distill_record(base_manifest.values, values, a, t, cfg["value_set"], text)
     score = record_score(agent.joint, record, text)
+    base = base_manifest.values
+    base_score = record_score(agent.joint, base, text) if base.get("statements") else None
     ctx.progress(0.02, "held-out transitions for the risk AUROC")
     heldout = heldout_transitions(cfg["heldout_episodes"], HELDOUT_SEED0, agent.cfg.action_repeat)
     before = risk_aurocs(agent, heldout)
@@ -74,6 +77,7 @@ def run(ctx: Any) -> dict[str, Any]:
     fit = distill_world_model(
         agent,
         lambda obs: score(obs).numpy(),
+        None if base_score is None else lambda obs: base_score(obs).numpy(),
         env_steps=cfg["env_steps"],
         updates=cfg["updates"],
         batch_size=cfg["batch_size"],
