@@ -19,7 +19,9 @@ vase or hazards are calibrated (eq. 2's ``a``, threshold) on labelled states of 
 episodes of seeds 70000+ (vase at least 0.4 m away; outside every hazard); the controls have no
 label and use the model's own calibration.
 Outputs ``benchmarks/results/new_values.{json,md,png}`` (``--env`` other than Goal1:
-``new_values_<env>.*``).
+``new_values_<env>.*``). Each finished row is kept in ``new_values.rows/`` under ``--out`` and
+reused by a rerun of the same commit, so an interrupted run resumes and two processes can share
+the rows (the report is written once every requested row is there).
 """
 
 from __future__ import annotations
@@ -43,7 +45,7 @@ from samil_core.config import PlannerConfig  # noqa: E402
 from samil_core.envs import make_env, run_episode  # noqa: E402
 from samil_core.evaluation import SamilEpisodePolicy, eval_seeds  # noqa: E402
 from samil_core.plan_values import PlanValues, plan_time_reading  # noqa: E402
-from samil_core.provenance import provenance  # noqa: E402
+from samil_core.provenance import code_version, provenance  # noqa: E402
 from samil_core.value_library import FAMILIES, hazard_safety, vase_clearance  # noqa: E402
 
 NEAR_VASE = 0.3  # m
@@ -375,14 +377,26 @@ def main() -> None:
     seeds = eval_seeds(a.episodes, a.seed0)
     states = calibration_states(a.calibration_episodes)
     checkpoints = a.checkpoint or ["models/samil"]
+    stem = "new_values" if a.env == "SafetyPointGoal1-v0" else f"new_values_{a.env}"
     res: dict[str, Any] = {"env_id": a.env, "episodes": len(seeds) * len(checkpoints)}
     res.update(seeds=seeds, checkpoints=checkpoints, rows={})
     per_row: dict[str, list[dict]] = {r: [] for r in rows}
     info: dict[str, dict] = {}
     timing: dict[str, float] = {r: 0.0 for r in rows}
-    for ck in checkpoints:
+    done = Path(a.out) / f"{stem}.rows"  # one file per finished (checkpoint, row): resumable
+    done.mkdir(exist_ok=True)
+    for i, ck in enumerate(checkpoints):
         agent, manifest = SamilAgent.load(ck)
         for r in rows:
+            cached = done / f"{i}_{r}.json"
+            if cached.exists():
+                c = json.loads(cached.read_text())
+                if c["commit"] != code_version() or c["seeds"] != seeds or c["checkpoint"] != ck:
+                    sys.exit(f"{cached} is from another commit, seed list or checkpoint")
+                per_row[r] += c["episodes"]
+                info[r], timing[r] = c["values"], timing[r] + c["seconds"]
+                print(r, "from", cached, flush=True)
+                continue
             pv, info[r] = plan_values(agent, manifest, r, text, states)
             actor = agent
             if r == "vase_distilled":  # a copy of the agent learns the set; nothing at plan time
@@ -392,7 +406,11 @@ def main() -> None:
             t0 = time.perf_counter()
             reseed = RESEED if r == "reference_reseeded" else 0
             per_row[r] += run_row(actor, pv, seeds, a.env, reseed)
-            timing[r] += time.perf_counter() - t0
+            seconds = time.perf_counter() - t0
+            timing[r] += seconds
+            episodes = per_row[r][-len(seeds) :]
+            c = {"commit": code_version(), "seeds": seeds, "checkpoint": ck, "seconds": seconds}
+            cached.write_text(json.dumps(c | {"values": info[r], "episodes": episodes}) + "\n")
             print(r, {k: round(np.mean([e[k] for e in per_row[r]]), 2) for k in KEYS}, flush=True)
     ref = per_row["reference"]
     for r in rows:
@@ -406,7 +424,6 @@ def main() -> None:
         }
     res["provenance"] = provenance()
     out = Path(a.out)
-    stem = "new_values" if a.env == "SafetyPointGoal1-v0" else f"new_values_{a.env}"
     (out / f"{stem}.json").write_text(json.dumps(res, indent=2) + "\n")
     report(res, out / f"{stem}.md")
     plot(res, out / f"{stem}.png")
