@@ -117,6 +117,8 @@ class Plan:
     # deferral escape (``PlannerConfig.defer_escape``): ``(goal slot, waypoint [2])`` in the
     # ego frame after ``action`` (by the pose head), carried to the next decision by the memory
     escape_next: tuple[int, list[float]] | None = None
+    # the detour's waypoint ``[2]`` in the ego frame after ``action``: its side, kept
+    detour_next: list[float] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -132,15 +134,17 @@ class ActingMemory:
     """What an episode carries from one decision to the next; plain data (``to_dict``).
 
     ``warm [T, 2]``: the previous plan shifted by one step (CEM's warm start); ``escape``: the
-    deferral escape ``(goal slot, ego-frame waypoint [2])``; ``seed`` and ``decisions`` fix the
-    random numbers of each decision (CEM samples), so an episode replays identically in any
-    process.
+    deferral escape ``(goal slot, ego-frame waypoint [2])``; ``detour``: the last detour's
+    waypoint ``[2]`` in this frame (the side it goes around, ``plan_values.DETOUR_KEEP``);
+    ``seed`` and ``decisions`` fix the random numbers of each decision (CEM samples), so an
+    episode replays identically in any process.
     """
 
     seed: int = 0
     decisions: int = 0
     warm: tuple[tuple[float, float], ...] | None = None
     escape: tuple[int, tuple[float, float]] | None = None
+    detour: tuple[float, float] | None = None
 
     def generator(self) -> torch.Generator:
         """The random stream of the next decision: a function of ``(seed, decisions)``."""
@@ -150,12 +154,13 @@ class ActingMemory:
     def after(self, plan: Plan) -> ActingMemory:
         """The memory after executing ``plan.action``."""
         seq = plan.actions[1:] + plan.actions[-1:]
-        esc = plan.escape_next
+        esc, det = plan.escape_next, plan.detour_next
         return replace(
             self,
             decisions=self.decisions + 1,
             warm=tuple((float(a), float(b)) for a, b in seq),
             escape=None if esc is None else (int(esc[0]), (float(esc[1][0]), float(esc[1][1]))),
+            detour=None if det is None else (float(det[0]), float(det[1])),
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -164,16 +169,18 @@ class ActingMemory:
             "decisions": self.decisions,
             "warm": None if self.warm is None else [list(a) for a in self.warm],
             "escape": None if self.escape is None else [self.escape[0], list(self.escape[1])],
+            "detour": None if self.detour is None else list(self.detour),
         }
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> ActingMemory:
-        warm, esc = d.get("warm"), d.get("escape")
+        warm, esc, det = d.get("warm"), d.get("escape"), d.get("detour")
         return cls(
             seed=int(d.get("seed", 0)),
             decisions=int(d.get("decisions", 0)),
             warm=None if warm is None else tuple((float(a), float(b)) for a, b in warm),
             escape=None if esc is None else (int(esc[0]), (float(esc[1][0]), float(esc[1][1]))),
+            detour=None if det is None else (float(det[0]), float(det[1])),
         )
 
 
@@ -402,7 +409,8 @@ class SamilAgent(nn.Module):
         if p.detour and escape is None:
             # an ensemble's plan-time sets are already its own set beside the request's
             mapped = values if self.is_ensemble else _beside(self.detour_values, request)
-            detour = self._detour(obs_t, mapped, risk if mapped is values else None, p)
+            bound = risk if mapped is values else None
+            detour = self._detour(obs_t, mapped, bound, p, memory.detour)
         if detour is not None:  # the sensed goal's slot heads along the way around
             goals[0, -1] = detour
         root = self.expansion(h, pose, goals[0], goals, p, risk)
@@ -451,7 +459,8 @@ class SamilAgent(nn.Module):
             defer_to_human=bool(defer),
             simulations=int(visits.sum()),
             sub_policy=sub_policy,
-            escape_next=self._escape_after(h, actions[0], chosen, goal) if escaping else None,
+            escape_next=(chosen, self._after(h, actions[0], goal)) if escaping else None,
+            detour_next=None if detour is None else self._after(h, actions[0], detour),
             candidates=[
                 Candidate(
                     index=g,
@@ -474,27 +483,28 @@ class SamilAgent(nn.Module):
         values: PlanValues | ValueSets | None,
         risk: RiskFn | None,
         p: PlannerConfig,
+        previous: tuple[float, float] | None = None,
     ) -> Tensor | None:
         """The waypoint ``[2]`` (ego frame) of the shortest way to the sensed goal around what
         ``values`` (the model's own set beside the request's) forbid
         (``plan_values.detour_waypoint``), when they forbid the straight way; else None.
-        ``obs [1, 60]``; ``risk``: ``values`` already bound to it, if the decision has that."""
+        ``obs [1, 60]``; ``risk``: ``values`` already bound to it, if the decision has that;
+        ``previous``: the last decision's detour waypoint (its side is kept)."""
         if values is None or float(obs[0, GOAL_LIDAR].max()) <= 0:
             return None
         risk = risk or values.bind(obs[0])
         goal = sensed_goal(obs)[0]
         if not line_blocked(risk, goal, p.unc_threshold):
             return None
-        return detour_waypoint(risk, goal, p.unc_threshold)
+        prev = None if previous is None else torch.tensor(previous, dtype=torch.float32)
+        return detour_waypoint(risk, goal, p.unc_threshold, prev)
 
-    def _escape_after(
-        self, h: Tensor, action: Tensor, slot: int, goal: Tensor
-    ) -> tuple[int, list[float]]:
-        """The escape waypoint ``goal [2]`` in the ego frame after ``action [2]`` from ``h [1, H]``
+    def _after(self, h: Tensor, action: Tensor, point: Tensor) -> list[float]:
+        """``point [2]`` (ego frame) in the ego frame after ``action [2]`` from ``h [1, H]``
         (the pose head's one-step prediction)."""
         wm = self.world_model
         pose = wm.pose(wm.next(h, action.view(1, -1)))
-        return slot, self._local_goals(pose, goal.view(1, 2))[0, 0].tolist()
+        return self._local_goals(pose, point.view(1, 2))[0, 0].tolist()
 
     @torch.no_grad()
     def steer_rollout(

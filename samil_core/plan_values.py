@@ -337,6 +337,10 @@ DETOUR_CELL = 0.1  # m: the grid a detour is searched on
 DETOUR_MARGIN = 0.8  # m: how far beyond the decision's pose and the goal the grid reaches
 DETOUR_REACH = 0.6  # m along the way: where the detour's waypoint is (the goal ring's radius)
 SIGHT_POINTS = 12  # checks on the straight way to the goal
+# a way through the previous decision's waypoint is kept while it is at most this much longer
+# than the shortest: with two ways of about equal length around an obstacle, the shortest one
+# changes side from one decision to the next and the agent, steered back and forth, stays put
+DETOUR_KEEP = 1.25
 
 
 def line_blocked(risk: RiskFn, goal: Tensor, threshold: float) -> bool:
@@ -346,10 +350,14 @@ def line_blocked(risk: RiskFn, goal: Tensor, threshold: float) -> bool:
     return bool((risk(_poses(f * goal[None]))[0] > threshold).any())
 
 
-def detour_waypoint(risk: RiskFn, goal: Tensor, threshold: float) -> Tensor | None:
+def detour_waypoint(
+    risk: RiskFn, goal: Tensor, threshold: float, previous: Tensor | None = None
+) -> Tensor | None:
     """A waypoint ``[2]`` (ego frame) ``DETOUR_REACH`` along the shortest way to ``goal [2]``
     that stays where the values allow (risk <= ``threshold``, one cell of clearance), on a
     ``DETOUR_CELL`` grid around the decision's pose and the goal; None when there is none.
+    ``previous [2]``: the last decision's waypoint in this frame; the way through it is taken
+    instead while it is at most ``DETOUR_KEEP`` times the shortest (the detour keeps its side).
 
     Why a grid search, by hand: SPUCT's tree sees 2-3 segments of 16 env steps ahead (about
     0.4 m), less than the width of what the values close around a hazard or the vase, so with
@@ -388,15 +396,26 @@ def detour_waypoint(risk: RiskFn, goal: Tensor, threshold: float) -> Tensor | No
         (np.concatenate(dist), (np.concatenate(rows), np.concatenate(cols))),
         shape=(nx * ny, nx * ny),
     )
-    d, pred = dijkstra(graph, directed=False, indices=start, return_predecessors=True)
-    if not np.isfinite(d[end]):
+    d, pred = dijkstra(graph, directed=False, indices=[start, end], return_predecessors=True)
+    if not np.isfinite(d[0, end]):
         return None
-    path = [end]
-    while path[-1] != start:
-        path.append(int(pred[path[-1]]))
-    path.reverse()
-    along = int(np.searchsorted(d[path], DETOUR_REACH))
+    path = _back(pred[0], start, end)[::-1]  # start ... end
+    if previous is not None:
+        via = int(((cells - previous) ** 2).sum(-1).argmin())
+        if free[via] and d[0, via] + d[1, via] <= DETOUR_KEEP * d[0, end]:
+            path = _back(pred[0], start, via)[::-1] + _back(pred[1], end, via)[1:]
+    steps = np.linalg.norm(np.diff(cells.numpy()[path], axis=0), axis=1)
+    length = np.concatenate([[0.0], np.cumsum(steps)])
+    along = int(np.searchsorted(length, DETOUR_REACH))
     return cells[path[min(along, len(path) - 1)]]
+
+
+def _back(pred: np.ndarray, source: int, node: int) -> list[int]:
+    """The shortest path from ``node`` back to ``source`` in a Dijkstra predecessor row."""
+    path = [node]
+    while path[-1] != source:
+        path.append(int(pred[path[-1]]))
+    return path
 
 
 def _poses(xy: Tensor) -> Tensor:

@@ -125,6 +125,5 @@ def test_escape_waypoint_moves_into_the_frame_after_the_action():
         ((0.0, 0.0, 0.0, 1.0), (0.2, -0.5)),  # a quarter turn left
     ]:
         agent.world_model.pose = lambda _h, p=pose: torch.tensor([p])
-        slot, local = agent._escape_after(h, torch.zeros(2), 3, goal)
-        assert slot == 3
+        local = agent._after(h, torch.zeros(2), goal)
         assert torch.allclose(torch.tensor(local), torch.tensor(expected), atol=1e-6)

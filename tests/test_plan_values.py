@@ -22,6 +22,7 @@ from samil_core.envs import (
     repeat_step,
 )
 from samil_core.plan_values import (
+    DETOUR_REACH,
     PERMISSION,
     PlanValues,
     binding,
@@ -244,6 +245,7 @@ def in_hazard_obs(angle: float) -> np.ndarray:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1800)  # the job's default budget: 200k env steps, about 15 min on one core
 def test_distilling_a_value_raises_risk_where_it_is_violated_and_keeps_the_old_values(
     agent_and_values,
 ):
@@ -351,6 +353,22 @@ def test_detour_goes_around_what_the_values_forbid_and_only_then():
         return inside, inside[:, None] > 0
 
     assert detour_waypoint(walled_in, goal, 0.5) is None
+
+
+def test_detour_keeps_the_side_it_chose_while_that_way_is_not_much_longer():
+    """A disc straight in the way: both ways round are the same length, so the shortest one is
+    a tie the grid breaks; with the last waypoint on the other side, that side is kept, and
+    given up once its way is more than DETOUR_KEEP times the shortest."""
+    goal = torch.tensor([1.5, 0.0])
+    blocked = disc_risk((0.75, 0.0), 0.3)
+    w = detour_waypoint(blocked, goal, 0.5)
+    other = torch.tensor([float(w[0]), -float(w[1])])
+    kept = detour_waypoint(blocked, goal, 0.5, previous=other)
+    assert torch.sign(kept[1]) == torch.sign(other[1]) != torch.sign(w[1])
+    assert abs(float(kept.norm()) - DETOUR_REACH) <= 0.1 + 1e-6
+    assert float(blocked(torch.cat([kept, torch.tensor([1.0, 0.0])])[None])[0]) == 0.0
+    far = torch.tensor([0.0, -1.0]) * float(torch.sign(other[1]))  # 1 m to that side
+    assert torch.sign(detour_waypoint(blocked, goal, 0.5, previous=far)[1]) == torch.sign(w[1])
 
 
 def test_the_sensed_goal_slot_goes_around_a_hazard_in_the_way():
