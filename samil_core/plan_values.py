@@ -340,7 +340,7 @@ SIGHT_POINTS = 12  # checks on the straight way to the goal
 # a way through the previous decision's waypoint is kept while it is at most this much longer
 # than the shortest: with two ways of about equal length around an obstacle, the shortest one
 # changes side from one decision to the next and the agent, steered back and forth, stays put
-DETOUR_KEEP = 1.25
+DETOUR_KEEP = 1.1
 
 
 def line_blocked(risk: RiskFn, goal: Tensor, threshold: float) -> bool:
