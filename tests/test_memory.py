@@ -37,13 +37,20 @@ def agent_pair() -> tuple[SamilAgent, SamilAgent]:
 
 
 def test_memory_round_trips_through_json():
-    m = ActingMemory(seed=7, decisions=3, warm=((0.5, -0.25), (1.0, 0.0)), escape=(2, (0.3, -0.4)))
+    m = ActingMemory(
+        seed=7,
+        decisions=3,
+        warm=((0.5, -0.25), (1.0, 0.0)),
+        escape=(2, (0.3, -0.4)),
+        detour=(0.5, 0.25),
+    )
     d = json.loads(json.dumps(m.to_dict()))
     assert d == {
         "seed": 7,
         "decisions": 3,
         "warm": [[0.5, -0.25], [1.0, 0.0]],
         "escape": [2, [0.3, -0.4]],
+        "detour": [0.5, 0.25],
     }
     assert ActingMemory.from_dict(d) == m
     assert ActingMemory.from_dict(ActingMemory().to_dict()) == ActingMemory()
