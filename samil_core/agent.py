@@ -7,8 +7,9 @@ One decision (``plan``):
    steps toward each (a steering controller on the predicted pose) and reports reward, value
    and uncertainty ``unc(g)`` for every goal. With ``detour`` (the default), when the model's own
    value set (and a request's) forbids the straight way to the sensed goal, that goal's slot is
-   a waypoint along the shortest way around (``plan_values.detour_waypoint``), chosen whenever
-   its segment is predicted safe.
+   a waypoint along the shortest way around (``plan_values.detour_waypoint``; the side of the
+   last decision's detour is kept while its way is not much longer), chosen whenever its
+   segment is predicted safe.
 3. Eq. 4 picks the system: deliberate SPUCT search (eq. 5) when ``exp(-beta * unc(s)) < tau``,
    with ``unc(s) = max_g unc(g)``, else the intuitive choice: with ``intuitive_choice="model"``
    (the default) the goal with the best model estimate ``Q = r + discount * V`` (eq. 5 at an
