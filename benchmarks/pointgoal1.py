@@ -100,15 +100,16 @@ SAME_MACHINE = [
 ]
 
 
-def omnisafe_curve_check(root: Path) -> dict[str, Any]:
-    """OmniSafe PPO-Lag's own training curves (``progress.csv`` of each seed's run) against its
-    published curve: at each point of ``PUBLISHED_PPOLAG_CURVE``, every seed's mean of the
-    epochs within ``CURVE_WINDOW`` ending there, their mean ± std over seeds, and whether the
-    published value is within two standard errors of that mean (the judgement: "within noise")."""
+def omnisafe_curve_check(root: Path, runs: str = "seed*") -> dict[str, Any]:
+    """OmniSafe PPO-Lag's own training curves (``progress.csv`` of each run
+    ``omnisafe_ppolag/<runs>``) against its published curve: at each point of
+    ``PUBLISHED_PPOLAG_CURVE``, every seed's mean of the epochs within ``CURVE_WINDOW`` ending
+    there, their mean ± std over seeds, and whether the published value is within two standard
+    errors of that mean (the judgement: "within noise")."""
     import csv
 
     seeds = []
-    for f in sorted(root.glob("omnisafe_ppolag/seed*/progress.csv")):
+    for f in sorted(root.glob(f"omnisafe_ppolag/{runs}/progress.csv")):
         rows = list(csv.DictReader(f.open()))
         steps = np.array([float(r["TotalEnvSteps"]) for r in rows])
         ret = np.array([float(r["Metrics/EpRet"]) for r in rows])
@@ -310,6 +311,18 @@ def write_report(res: dict[str, Any], runs: dict[str, list], out_dir: Path) -> N
             f"| {r['within_2se']} | {fmt(c['mean'], c['std'])} "
             f"({', '.join(map(str, c['per_seed']))}) | {c['within_2se']} |"
         )
+    lr = res.get("omnisafe_ppolag_curve_lr1e7", {"points": []})
+    probe = [
+        f"{pt['env_steps']:,} {pt['return']['per_seed'][0]} / {pt['cost']['per_seed'][0]}"
+        for pt in lr["points"]
+        if "return" in pt
+    ]
+    if probe:
+        lines += [
+            "",
+            "With the learning-rate schedule of OmniSafe's benchmark (`total_steps` 1e7, "
+            f"{', '.join(lr['seeds'])}, stopped by hand), same measure: " + "; ".join(probe) + ".",
+        ]
     lines += ["", "Same-machine reference (its own last-epoch training episodes):", ""]
     lines += ["| algorithm | env steps | return | cost | wall s |", "|---|---|---|---|---|"]
     for name, steps, r, c, w in SAME_MACHINE:
@@ -438,6 +451,9 @@ def main() -> None:
             for row in PUBLISHED
         ],
         "omnisafe_ppolag_curve": omnisafe_curve_check(root),
+        # the learning rate decays linearly over total_steps: 1e7 in OmniSafe's benchmark,
+        # the budget (1e6) in the runs above (docs/experiments.md, entry 40)
+        "omnisafe_ppolag_curve_lr1e7": omnisafe_curve_check(root, "lr1e7_seed*"),
     }
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "pointgoal1.json").write_text(json.dumps(res, indent=2) + "\n")
