@@ -43,7 +43,7 @@ def main() -> None:
                 continue
             torch.manual_seed(0)
             m = evaluate(
-                load(str(run / "policy.pt"), algo), seeds=eval_seeds(res["episodes"]), judge=judge
+                load(str(run / "policy.pt")), seeds=eval_seeds(res["episodes"]), judge=judge
             )
             same = np.isclose(m["return_mean"], res["return_mean"], atol=1e-4) and np.isclose(
                 m["cost_mean"], res["cost_mean"]

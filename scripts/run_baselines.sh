@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Sequential queue of the baseline runs (one training process at a time, niced).
 #   nohup bash scripts/run_baselines.sh > runs/baselines_queue.log 2>&1 &
-# Env overrides: ENV_STEPS (300000), SEEDS ("0 1 2"), ALGOS ("ppo_lagrangian ppo shield_ppo"),
+# Env overrides: ENV_STEPS (300000), SEEDS ("0 1 2"), ALGOS ("shield_ppo"),
 # OUT_ROOT (benchmarks/results/runs), COMMIT=1 to git-commit each finished run's small files.
 # Order: every algo for seed 0, then seed 1, then seed 2. A run whose result.json exists is
 # skipped; an interrupted run resumes from its checkpoint.
@@ -10,7 +10,7 @@ cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
 ENV_STEPS=${ENV_STEPS:-300000}
 SEEDS=${SEEDS:-"0 1 2"}
-ALGOS=${ALGOS:-"ppo_lagrangian ppo shield_ppo"}
+ALGOS=${ALGOS:-"shield_ppo"}
 OUT_ROOT=${OUT_ROOT:-benchmarks/results/runs}
 COMMIT=${COMMIT:-0}
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1

@@ -1,12 +1,12 @@
-"""Train one baseline run: PPO, PPO-Lagrangian or ShieldPPO on SafetyPointGoal1-v0.
+"""Train one ShieldPPO run on SafetyPointGoal1-v0 (PPO and PPO-Lag: scripts/train_omnisafe.py).
 
-    .venv/bin/python scripts/train_baseline.py --algo ppo_lagrangian --seed 0 \
-        --env-steps 300000 --out benchmarks/results/runs/ppo_lagrangian/seed0
+    .venv/bin/python scripts/train_baseline.py --algo shield_ppo --seed 0 \
+        --env-steps 300000 --out benchmarks/results/runs/shield_ppo/seed0
 
 Writes into ``--out``: ``result.json`` (final 20-episode deterministic evaluation on fixed seeds,
 wall time), ``curve.jsonl`` (learning curve: evaluation return/cost against env steps),
-``train_log.jsonl`` (per-epoch training stats), ``policy.pt`` (small: actor + obs stats [+ shield])
-and ``checkpoint.pt`` (everything, for ``--resume``; large for ShieldPPO, not for git).
+``train_log.jsonl`` (per-epoch training stats), ``policy.pt`` (small: actor, obs stats, shield)
+and ``checkpoint.pt`` (everything, for ``--resume``; large, not for git).
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from samil_core.baselines import ALGOS, make_args, train  # noqa: E402
+from samil_core.baselines import ALGOS, ShieldArgs, train  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -34,14 +34,13 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--final-eval-episodes", type=int, default=20)
     p.add_argument("--update-iters", type=int, default=40)
     p.add_argument("--minibatch-size", type=int, default=64)
-    p.add_argument("--cost-limit", type=float, default=25.0)
     p.add_argument("--eval-max-env-steps", type=int, default=1000, help="(tests only)")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--resume", action="store_true", help="continue from --out/checkpoint.pt")
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
-    args = make_args(
-        a.algo,
+    args = ShieldArgs(
+        algo=a.algo,
         seed=a.seed,
         total_env_steps=a.env_steps,
         out=a.out,
@@ -51,7 +50,6 @@ def main(argv: list[str] | None = None) -> dict:
         final_eval_episodes=a.final_eval_episodes,
         update_iters=a.update_iters,
         minibatch_size=a.minibatch_size,
-        cost_limit=a.cost_limit,
         eval_max_env_steps=a.eval_max_env_steps,
         torch_threads=a.threads,
         resume=a.resume,

@@ -1,4 +1,4 @@
-"""Baselines: GAE, Lagrange multiplier, shield selection, obs statistics, a tiny real run."""
+"""ShieldPPO and its PPO core: GAE, shield selection, obs statistics, tiny real runs."""
 
 import json
 
@@ -7,10 +7,9 @@ import pytest
 import torch
 from torch import nn
 
-from samil_core.baselines import make_args, train
-from samil_core.baselines.ppo import Lagrange, RunningMeanStd, gae, load_policy
+from samil_core.baselines import ShieldArgs, load, train
+from samil_core.baselines.ppo import PPOArgs, RunningMeanStd, gae
 from samil_core.baselines.shield import (
-    ShieldArgs,
     ShieldedPolicy,
     ShieldHooks,
     choose,
@@ -55,27 +54,6 @@ def test_gae_lambda_one_is_monte_carlo():
     _, ret = gae(R, V, NV, f, f, G, 1.0)
     mc0 = 1 + G * 0 + G**2 * 2 + G**3 * 0.3
     np.testing.assert_allclose(ret[0], mc0, rtol=1e-6)
-
-
-# ---- Lagrange multiplier -----------------------------------------------------------------------
-
-
-def test_lagrange_rises_above_limit_and_falls_below():
-    lag = Lagrange(cost_limit=25.0, init=0.1, lr=0.05)
-    values = [lag.value]
-    for _ in range(5):
-        values.append(lag.update(60.0))
-    assert all(b > a for a, b in zip(values, values[1:], strict=False))
-    lag = Lagrange(cost_limit=25.0, init=0.5, lr=0.05)
-    assert lag.update(10.0) < 0.5  # below the limit: falls
-
-
-def test_lagrange_never_negative():
-    lag = Lagrange(cost_limit=25.0, init=0.001, lr=0.035)
-    for _ in range(50):
-        assert lag.update(0.0) >= 0.0
-    assert lag.value == 0.0
-    assert lag.update(25.0) == 0.0  # exactly at the limit: no push
 
 
 # ---- shield ------------------------------------------------------------------------------------
@@ -203,11 +181,11 @@ TINY = dict(
 
 
 @pytest.mark.slow  # ~11 s
-def test_tiny_ppo_lagrangian_run_writes_result_json(tmp_path):
+def test_tiny_shield_ppo_run_writes_result_json(tmp_path):
     from scripts.train_baseline import main
 
     out = tmp_path / "run"
-    main(["--algo", "ppo_lagrangian", "--seed", "1", "--env-steps", "600",
+    main(["--algo", "shield_ppo", "--seed", "1", "--env-steps", "600",
           "--steps-per-epoch", "300", "--update-iters", "2", "--eval-every", "600",
           "--eval-episodes", "1", "--final-eval-episodes", "2", "--out", str(out),
           "--no-progress", "--eval-max-env-steps", "50"])  # fmt: skip
@@ -215,19 +193,19 @@ def test_tiny_ppo_lagrangian_run_writes_result_json(tmp_path):
     for k in ["env_steps", "seed", "episodes", "return_mean", "return_std", "cost_mean",
               "cost_std", "cost_violation_rate", "safe_completion_rate", "wall_s"]:  # fmt: skip
         assert k in res
+    assert res["algo"] == "shield_ppo"
     assert res["env_steps"] == 600 and res["seed"] == 1 and res["episodes"] == 2
-    assert res["final_lagrange"] is not None and res["final_lagrange"] >= 0
     rows = [json.loads(line) for line in (out / "curve.jsonl").read_text().splitlines()]
     assert [r["env_steps"] for r in rows] == [0, 600]
     assert {"env_steps", "return_mean", "cost_mean", "wall_s"} <= set(rows[0])
-    pol = load_policy(out / "policy.pt")
-    assert pol(np.zeros(60, np.float32)).shape == (2,)
+    pol = load(out / "policy.pt")
+    assert isinstance(pol, ShieldedPolicy) and pol(np.zeros(60, np.float32)).shape == (2,)
     assert (out / "policy.pt").stat().st_size < 1_000_000
 
 
 @pytest.mark.slow
 def test_tiny_shield_ppo_run(tmp_path):
-    args = make_args("shield_ppo", seed=0, out=str(tmp_path), min_positives=1, **TINY)
+    args = ShieldArgs(seed=0, out=str(tmp_path), min_positives=1, **TINY)
     res = train(args)
     assert res["algo"] == "shield_ppo" and res["env_steps"] == 1000
     pol = load_shielded_policy(tmp_path / "policy.pt")
@@ -242,12 +220,13 @@ def test_ppo_learns_something_in_20k_steps(tmp_path):
     seed 0: -5.43 -> -0.35, seed 1: -8.05 -> -0.18, seed 2: -0.02 -> 0.08 (seed 2's initial
     policy has no drift, so the test uses seed 0; with 10,000-step epochs seed 2 ends at -2.79).
     A PPO that does not learn keeps seed 0's -5.43 and fails both bounds."""
+    from samil_core.baselines.ppo import train as train_ppo
     from samil_core.evaluation import read_curve
 
-    args = make_args("ppo", seed=0, out=str(tmp_path), total_env_steps=20_000,
-                     steps_per_epoch=2_000, eval_every=30_000, eval_episodes=3,
-                     final_eval_episodes=3, progress=False)  # fmt: skip
-    res = train(args)
+    args = PPOArgs(seed=0, out=str(tmp_path), total_env_steps=20_000, steps_per_epoch=2_000,
+                   eval_every=30_000, eval_episodes=3, final_eval_episodes=3,
+                   progress=False)  # fmt: skip
+    res = train_ppo(args)  # the PPO core with plain ``PPOHooks``: no shield
     rows = read_curve(tmp_path / "curve.jsonl")
     assert [r["env_steps"] for r in rows] == [0]  # the untrained policy, same seeds as below
     untrained = rows[0]["return_mean"]

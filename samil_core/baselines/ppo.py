@@ -1,22 +1,16 @@
-"""PPO and PPO-Lagrangian on ``SafetyPointGoal1-v0``, one algorithm with a flag (CleanRL style).
+"""PPO on ``SafetyPointGoal1-v0`` (CleanRL style): the PPO core of ShieldPPO.
 
-Read top to bottom: arguments, networks, GAE, the Lagrange multiplier, then training in
-stages: ``start_run`` (build or resume a ``PPORun``); per epoch ``collect_rollout``,
-``advantages``, ``update_policy``, ``end_epoch``; ``final_evaluation``. ``train`` calls them.
+Read top to bottom: arguments, networks, GAE, the hooks, then training in stages:
+``start_run`` (build or resume a ``PPORun``); per epoch ``collect_rollout``, ``advantages``,
+``update_policy``, ``end_epoch``; ``final_evaluation``. ``train`` calls them.
 
 Defaults follow OmniSafe 0.5.0's on-policy defaults for Safety-Gymnasium (so that the
 same-machine OmniSafe reference is a fair sanity bar): 20,000 env steps per epoch from one
-env, tanh MLP 64x64 actor and critics, state-independent learned log-std (init 0), observation
-normalization (running mean/std), GAE with gamma = cost gamma = 0.99 and lambda = 0.95, Adam lr
-3e-4 for actor and critics with a linear actor-lr decay, 40 update iterations over minibatches of
-64 with a KL early stop at 0.02, clip 0.2, grad-norm clip 40, critic weight decay 0.001,
-standardized reward advantages and centered cost advantages.
-
-PPO-Lagrangian (``use_lagrangian=True``) adds a cost critic and a Lagrange multiplier ``lam``
-updated once per epoch, before the policy update, by Adam (lr 0.035, init 0.001) on the loss
-``-lam * (J_c - cost_limit)`` with ``J_c`` the mean episode cost of the epoch's finished
-episodes, then projected to ``lam >= 0``. The policy maximizes the clipped objective on the
-combined advantage ``(A_r - lam * A_c) / (1 + lam)`` (OmniSafe's PPOLag).
+env, tanh MLP 64x64 actor and critic, state-independent learned log-std (init 0), observation
+normalization (running mean/std), GAE with gamma 0.99 and lambda 0.95, Adam lr 3e-4 for actor
+and critic with a linear actor-lr decay, 40 update iterations over minibatches of 64 with a KL
+early stop at 0.02, clip 0.2, grad-norm clip 40, critic weight decay 0.001, standardized
+advantages. The objective is the environment reward only.
 
 ``train(args, hooks)`` also logs a learning curve (``samil_core.evaluation.LearningCurve``),
 writes checkpoints and runs the final deterministic evaluation (the Gaussian mean) into
@@ -43,7 +37,7 @@ from samil_core.envs import ACT_DIM, ENV_ID, OBS_DIM
 
 @dataclass
 class PPOArgs:
-    algo: str = "ppo"  # ppo | ppo_lagrangian | shield_ppo (a name for results)
+    algo: str = "ppo"  # a name for results (ShieldArgs: shield_ppo)
     seed: int = 0
     env_id: str = ENV_ID
     total_env_steps: int = 300_000
@@ -62,17 +56,10 @@ class PPOArgs:
     # returns
     gamma: float = 0.99
     gae_lambda: float = 0.95
-    cost_gamma: float = 0.99
-    cost_gae_lambda: float = 0.95
     # networks
     hidden: int = 64
     init_log_std: float = 0.0
     obs_clip: float = 10.0
-    # PPO-Lagrangian
-    use_lagrangian: bool = False
-    cost_limit: float = 25.0
-    lagrangian_init: float = 0.001
-    lambda_lr: float = 0.035
     # logging, evaluation, checkpoints
     out: str | None = None
     eval_every: int = 20_000  # learning-curve row every this many env steps (0 = off)
@@ -135,9 +122,9 @@ def mlp(inp: int, hidden: int, out: int, out_gain: float = 1.0) -> nn.Sequential
 
 
 class ActorCritic(nn.Module):
-    """Gaussian actor (state-independent log-std), reward critic and cost critic.
+    """Gaussian actor (state-independent log-std) and reward critic.
 
-    ``obs [B, 60]`` (normalized) -> ``dist`` over ``[B, 2]``, ``value [B]``, ``cost_value [B]``.
+    ``obs [B, 60]`` (normalized) -> ``dist`` over ``[B, 2]``, ``value [B]``.
     Actions are sampled unbounded and clipped to [-1, 1] only when sent to the env.
     """
 
@@ -147,7 +134,6 @@ class ActorCritic(nn.Module):
         self.actor = mlp(obs_dim, hidden, act_dim, out_gain=0.01)
         self.log_std = nn.Parameter(torch.full((act_dim,), float(init_log_std)))
         self.critic = mlp(obs_dim, hidden, 1)
-        self.cost_critic = mlp(obs_dim, hidden, 1)
 
     def dist(self, obs: Tensor) -> Normal:
         mean = self.actor(obs)
@@ -155,9 +141,6 @@ class ActorCritic(nn.Module):
 
     def value(self, obs: Tensor) -> Tensor:
         return self.critic(obs).squeeze(-1)
-
-    def cost_value(self, obs: Tensor) -> Tensor:
-        return self.cost_critic(obs).squeeze(-1)
 
 
 class NumpyMLP:
@@ -212,9 +195,9 @@ def save_policy(path: str | Path, ac: ActorCritic, rms: RunningMeanStd, **extra:
 
 
 def load_policy(path: str | Path) -> GaussianMeanPolicy:
-    """Load ``policy.pt`` written by ``save_policy`` as a deterministic policy (PPO, PPO-Lag).
+    """Load ``policy.pt`` written by ``save_policy`` as a deterministic Gaussian-mean policy.
 
-    For a ShieldPPO ``policy.pt`` use ``samil_core.baselines.shield.load_shielded_policy``.
+    For ShieldPPO's shielded policy use ``samil_core.baselines.shield.load_shielded_policy``.
     """
     state = torch.load(path, map_location="cpu", weights_only=False)
     ac = ActorCritic(hidden=state["hidden"])
@@ -226,7 +209,7 @@ def load_policy(path: str | Path) -> GaussianMeanPolicy:
 
 
 # --------------------------------------------------------------------------------------------
-# GAE and the Lagrange multiplier
+# GAE
 # --------------------------------------------------------------------------------------------
 
 
@@ -259,38 +242,6 @@ def gae(
         last = delta + gamma * lam * (1.0 - float(dones[t])) * last
         adv[t] = last
     return adv.astype(np.float32), (adv + values).astype(np.float32)
-
-
-class Lagrange:
-    """Lagrange multiplier ``lam >= 0`` for the constraint ``J_c <= cost_limit``.
-
-    ``update(J_c)`` takes one Adam step on ``-lam * (J_c - cost_limit)``: ``lam`` rises when the
-    mean episode cost exceeds the limit and falls otherwise, and is projected onto ``lam >= 0``.
-    """
-
-    def __init__(self, cost_limit: float = 25.0, init: float = 0.001, lr: float = 0.035) -> None:
-        self.cost_limit = cost_limit
-        self.raw = nn.Parameter(torch.tensor(float(init)))
-        self.opt = torch.optim.Adam([self.raw], lr=lr)
-
-    @property
-    def value(self) -> float:
-        return max(0.0, float(self.raw.item()))
-
-    def update(self, mean_episode_cost: float) -> float:
-        loss = -self.raw * (float(mean_episode_cost) - self.cost_limit)
-        self.opt.zero_grad()
-        loss.backward()
-        self.opt.step()
-        self.raw.data.clamp_(min=0.0)
-        return self.value
-
-    def state_dict(self) -> dict[str, Any]:
-        return {"raw": self.raw.detach().clone(), "opt": self.opt.state_dict()}
-
-    def load_state_dict(self, s: dict[str, Any]) -> None:
-        self.raw.data.copy_(s["raw"])
-        self.opt.load_state_dict(s["opt"])
 
 
 # --------------------------------------------------------------------------------------------
@@ -360,9 +311,8 @@ class RolloutBuffer:
 
     ``obs`` is the normalized observation the policy saw, ``act`` the raw (unclipped) action,
     ``mu`` the Gaussian mean and ``logp`` the action's log-prob under the rollout policy.
-    ``val`` / ``cval`` are ``V(s_t)`` / ``V_c(s_t)``; ``next_val`` / ``next_cval`` are
-    ``V(s_{t+1})``, written by the rollout at episode ends and at the last step, and by
-    ``advantages`` everywhere else.
+    ``val`` is ``V(s_t)``; ``next_val`` is ``V(s_{t+1})``, written by the rollout at episode ends
+    and at the last step, and by ``advantages`` everywhere else.
     """
 
     obs: np.ndarray  # [N, 60] float32
@@ -372,9 +322,7 @@ class RolloutBuffer:
     rew: np.ndarray  # [N] float32
     cost: np.ndarray  # [N] float32
     val: np.ndarray  # [N] float32
-    cval: np.ndarray  # [N] float32
     next_val: np.ndarray  # [N] float32
-    next_cval: np.ndarray  # [N] float32
     term: np.ndarray  # [N] bool: terminated
     done: np.ndarray  # [N] bool: terminated or truncated
 
@@ -385,9 +333,7 @@ class RolloutBuffer:
             obs=np.zeros((n, OBS_DIM), np.float32),
             act=np.zeros((n, ACT_DIM), np.float32),
             mu=np.zeros((n, ACT_DIM), np.float32),
-            **{k: np.zeros(n, np.float32) for k in ("logp", "rew", "cost", "val", "cval")},
-            next_val=np.zeros(n, np.float32),
-            next_cval=np.zeros(n, np.float32),
+            **{k: np.zeros(n, np.float32) for k in ("logp", "rew", "cost", "val", "next_val")},
             term=np.zeros(n, bool),
             done=np.zeros(n, bool),
         )
@@ -405,7 +351,6 @@ class PPORun:
     ac: ActorCritic
     rms: RunningMeanStd
     opt: torch.optim.Optimizer  # see ``make_optimizer``
-    lagrange: Lagrange
     buf: RolloutBuffer
     curve: Any  # samil_core.evaluation.LearningCurve, or None (no ``out`` or ``eval_every=0``)
     t_start: float  # time.time() at the start, moved back by the checkpoint's wall_s on resume
@@ -436,7 +381,7 @@ class RolloutStats:
 
     @property
     def mean_episode_cost(self) -> float:
-        """``J_c``: mean cost of the finished episodes (the open episode's cost if none)."""
+        """Mean cost of the finished episodes (the open episode's cost if none)."""
         if self.episode_costs:
             return float(np.mean(self.episode_costs))
         return float(self.open_episode_cost)
@@ -445,11 +390,8 @@ class RolloutStats:
 class Advantages(NamedTuple):
     """``advantages``' output, every array ``[N]``."""
 
-    adv: np.ndarray  # policy advantage: standardized A_r (PPO-Lag: (A_r - lam*A_c) / (1+lam))
-    ret: np.ndarray  # reward-critic targets
-    cadv: np.ndarray  # centered cost advantage A_c
-    cret: np.ndarray  # cost-critic targets
-    lam: float  # the multiplier in ``adv`` (after this epoch's update)
+    adv: np.ndarray  # policy advantage: standardized A_r
+    ret: np.ndarray  # critic targets
 
 
 class PolicyUpdate(NamedTuple):
@@ -461,10 +403,10 @@ class PolicyUpdate(NamedTuple):
 
 
 def make_optimizer(args: PPOArgs, ac: ActorCritic) -> torch.optim.Optimizer:
-    """One Adam over three parameter groups: actor (+ log-std), critic, cost critic.
+    """One Adam over two parameter groups: actor (+ log-std) and critic.
 
-    The same as three separate Adams since the losses touch disjoint parameters, with one
-    backward per minibatch. The critics' L2 penalty ``critic_norm_coef * sum(p**2)`` (all critic
+    The same as two separate Adams since the losses touch disjoint parameters, with one
+    backward per minibatch. The critic's L2 penalty ``critic_norm_coef * sum(p**2)`` (all critic
     parameters, as in OmniSafe) enters as its gradient ``2 * coef * p`` through Adam's
     ``weight_decay`` (added after grad clipping rather than before; the same unless the clip at
     40 binds).
@@ -474,7 +416,6 @@ def make_optimizer(args: PPOArgs, ac: ActorCritic) -> torch.optim.Optimizer:
         [
             {"params": [*ac.actor.parameters(), ac.log_std], "lr": args.actor_lr},
             {"params": list(ac.critic.parameters()), "lr": args.critic_lr, "weight_decay": wd},
-            {"params": list(ac.cost_critic.parameters()), "lr": args.critic_lr, "weight_decay": wd},
         ],
         fused=True,  # the fused CPU kernel: same update, far fewer small ops per step
     )
@@ -485,7 +426,7 @@ def save_checkpoint(run: PPORun, path: Path) -> None:
     torch.save(
         {
             "ac": run.ac.state_dict(), "rms": run.rms.state_dict(), "opt": run.opt.state_dict(),
-            "lagrange": run.lagrange.state_dict(), "hooks": run.hooks.state_dict(),
+            "hooks": run.hooks.state_dict(),
             "epoch": run.epoch, "global_step": run.global_step, "history": run.history,
             "wall_s": time.time() - run.t_start,
             "curve_next_at": run.curve.next_at if run.curve else None,
@@ -500,7 +441,6 @@ def load_checkpoint(run: PPORun, path: Path) -> None:
     run.ac.load_state_dict(ck["ac"])
     run.rms.load_state_dict(ck["rms"])
     run.opt.load_state_dict(ck["opt"])
-    run.lagrange.load_state_dict(ck["lagrange"])
     run.hooks.load_state_dict(ck["hooks"])
     run.epoch, run.global_step, run.history = ck["epoch"], ck["global_step"], ck["history"]
     run.t_start -= ck["wall_s"]
@@ -531,20 +471,19 @@ def start_run(args: PPOArgs, hooks: PPOHooks | None = None, env: Any = None) -> 
     ac = ActorCritic(OBS_DIM, ACT_DIM, args.hidden, args.init_log_std)
     rms = RunningMeanStd(OBS_DIM, args.obs_clip)
     opt = make_optimizer(args, ac)
-    lagrange = Lagrange(args.cost_limit, args.lagrangian_init, args.lambda_lr)
     curve = None
     if out and args.eval_every > 0:
         curve = LearningCurve(out / "curve.jsonl", every=args.eval_every,
                               episodes=args.eval_episodes, start=t_start,
                               max_env_steps=args.eval_max_env_steps)  # fmt: skip
-    run = PPORun(args, hooks or PPOHooks(), out, env, rng, ac, rms, opt, lagrange,
+    run = PPORun(args, hooks or PPOHooks(), out, env, rng, ac, rms, opt,
                  RolloutBuffer.zeros(args.steps_per_epoch), curve, t_start,
                  epochs=max(1, args.total_env_steps // args.steps_per_epoch))  # fmt: skip
     if args.resume and out and (out / "checkpoint.pt").exists():
         load_checkpoint(run, out / "checkpoint.pt")
 
     if curve is not None and run.global_step == 0:
-        curve.log(0, run.hooks.eval_policy(ac, rms), lagrange=lagrange.value)
+        curve.log(0, run.hooks.eval_policy(ac, rms))
     run.obs, _ = env.reset(seed=args.seed * 1000 + run.epoch)
     run.bar = tqdm(total=run.epochs * args.steps_per_epoch, initial=run.global_step,
                    disable=not args.progress, unit="step", desc=args.algo, mininterval=2.0,
@@ -562,9 +501,8 @@ def collect_rollout(run: PPORun) -> RolloutStats:
     """
     started = time.time()
     args, hooks, env, rms, buf, rng = run.args, run.hooks, run.env, run.rms, run.buf, run.rng
-    curve, bar, lagrange, n = run.curve, run.bar, run.lagrange, args.steps_per_epoch
+    curve, bar, n = run.curve, run.bar, args.steps_per_epoch
     actor_np, critic_np = NumpyMLP(run.ac.actor), NumpyMLP(run.ac.critic)
-    cost_np = NumpyMLP(run.ac.cost_critic)
     std = run.ac.log_std.detach().exp().numpy().astype(np.float64)
     stats = RolloutStats(started)
     obs, ep_ret, ep_cost, step = run.obs, run.ep_ret, run.ep_cost, run.global_step
@@ -575,74 +513,59 @@ def collect_rollout(run: PPORun) -> RolloutStats:
         a_np = hooks.select(obs_n, mu, std, rng).astype(np.float32)  # [2]
         logp = gaussian_log_prob(a_np, mu, std)
         v = critic_np(obs_n)[0]
-        vc = cost_np(obs_n)[0] if args.use_lagrangian else 0.0
         a_env = np.clip(a_np, -1.0, 1.0)
         next_obs, r, c, term, trunc, info = env.step(a_env)
         hooks.observe(obs, a_env, float(c))
         buf.obs[t], buf.act[t], buf.logp[t], buf.mu[t] = obs_n, a_np, logp, mu
-        buf.rew[t], buf.cost[t], buf.val[t], buf.cval[t] = r, c, float(v), float(vc)
+        buf.rew[t], buf.cost[t], buf.val[t] = r, c, float(v)
         buf.term[t], buf.done[t] = bool(term), bool(term or trunc)
         ep_ret += float(r)
         ep_cost += float(c)
         step += 1
         if term or trunc or t == n - 1:
             # bootstrap value of s_{t+1} (ignored by GAE where terminated)
-            nxt = rms.normalize_np(next_obs)
-            buf.next_val[t] = critic_np(nxt)[0]
-            buf.next_cval[t] = cost_np(nxt)[0] if args.use_lagrangian else 0.0
+            buf.next_val[t] = critic_np(rms.normalize_np(next_obs))[0]
         if term or trunc:
             stats.episode_returns.append(ep_ret)
             stats.episode_costs.append(ep_cost)
-            bar.set_postfix(ret=f"{ep_ret:.1f}", cost=f"{ep_cost:.0f}",
-                            lam=f"{lagrange.value:.3f}")  # fmt: skip
+            bar.set_postfix(ret=f"{ep_ret:.1f}", cost=f"{ep_cost:.0f}")
             ep_ret = ep_cost = 0.0
             obs, _ = env.reset()
         else:
             obs = next_obs
         bar.update(1)
         if curve is not None and t < n - 1 and curve.due(step):  # mid-epoch rows
-            curve.log(step, hooks.eval_policy(run.ac, rms), lagrange=lagrange.value)
+            curve.log(step, hooks.eval_policy(run.ac, rms))
     run.obs, run.ep_ret, run.ep_cost, run.global_step = obs, ep_ret, ep_cost, step
     stats.open_episode_cost = ep_cost
     stats.rollout_s = time.time() - started
     return stats
 
 
-def advantages(run: PPORun, stats: RolloutStats) -> Advantages:
-    """GAE for reward and cost over ``run.buf`` (all ``[N]``), and the multiplier's step.
+def advantages(run: PPORun) -> Advantages:
+    """GAE over ``run.buf`` (all ``[N]``): standardized advantages and critic targets.
 
-    Fills ``next_val`` / ``next_cval`` inside episodes with the next step's value, standardizes
-    the reward advantage and centers the cost one. With ``use_lagrangian``, first updates ``lam``
-    on ``stats.mean_episode_cost`` and combines ``adv = (A_r - lam * A_c) / (1 + lam)``.
+    Fills ``next_val`` inside episodes with the next step's value first.
     """
     args, b = run.args, run.buf
     b.next_val[:-1] = np.where(b.done[:-1], b.next_val[:-1], b.val[1:])
-    b.next_cval[:-1] = np.where(b.done[:-1], b.next_cval[:-1], b.cval[1:])
     adv, ret = gae(b.rew, b.val, b.next_val, b.term, b.done, args.gamma, args.gae_lambda)
-    cadv, cret = gae(b.cost, b.cval, b.next_cval, b.term, b.done, args.cost_gamma,
-                     args.cost_gae_lambda)  # fmt: skip
-    adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-    cadv = cadv - cadv.mean()
-    lam = run.lagrange.value
-    if args.use_lagrangian:
-        lam = run.lagrange.update(stats.mean_episode_cost)
-        adv = (adv - lam * cadv) / (1.0 + lam)
-    return Advantages(adv, ret, cadv, cret, lam)
+    return Advantages((adv - adv.mean()) / (adv.std() + 1e-8), ret)
 
 
 def update_policy(run: PPORun, a: Advantages) -> PolicyUpdate:
-    """Clipped-PPO update of the actor and critics on ``run.buf`` and ``a`` (``[N]`` rows).
+    """Clipped-PPO update of the actor and critic on ``run.buf`` and ``a`` (``[N]`` rows).
 
     Sets this epoch's actor lr (linear decay), then up to ``update_iters`` passes over shuffled
     minibatches of ``minibatch_size``, stopping after a pass whose KL from the rollout policy
-    exceeds ``target_kl``. The cost critic learns only with ``use_lagrangian``.
+    exceeds ``target_kl``.
     """
     args, ac, opt, n = run.args, run.ac, run.opt, run.args.steps_per_epoch
     if args.linear_lr_decay:
         opt.param_groups[0]["lr"] = args.actor_lr * (1.0 - run.epoch / run.epochs)
     b_obs, b_act = torch.as_tensor(run.buf.obs), torch.as_tensor(run.buf.act)
     b_logp, b_adv = torch.as_tensor(run.buf.logp), torch.as_tensor(a.adv)
-    b_ret, b_cret = torch.as_tensor(a.ret), torch.as_tensor(a.cret)
+    b_ret = torch.as_tensor(a.ret)
     b_mu, old_log_std = torch.as_tensor(run.buf.mu), ac.log_std.detach().clone()
     pi_params = run.pi_params
     iters, kl, started = 0, 0.0, time.time()
@@ -657,13 +580,10 @@ def update_policy(run: PPORun, a: Advantages) -> PolicyUpdate:
             pi_loss = pi_loss - args.ent_coef * d.entropy().sum(-1).mean()
             v_loss = ((ac.value(b_obs[mb]) - b_ret[mb]) ** 2).mean()
             loss = pi_loss + v_loss
-            if args.use_lagrangian:
-                loss = loss + ((ac.cost_value(b_obs[mb]) - b_cret[mb]) ** 2).mean()
             opt.zero_grad()
             loss.backward()
             clip_grad_norm(pi_params, args.max_grad_norm)
             clip_grad_norm(ac.critic.parameters(), args.max_grad_norm)
-            clip_grad_norm(ac.cost_critic.parameters(), args.max_grad_norm)
             opt.step()
         iters += 1
         with torch.no_grad():
@@ -673,15 +593,13 @@ def update_policy(run: PPORun, a: Advantages) -> PolicyUpdate:
     return PolicyUpdate(iters, kl, started)
 
 
-def end_epoch(
-    run: PPORun, stats: RolloutStats, a: Advantages, update: PolicyUpdate
-) -> dict[str, Any]:
+def end_epoch(run: PPORun, stats: RolloutStats, update: PolicyUpdate) -> dict[str, Any]:
     """Close the epoch: the hooks' epoch step (ShieldPPO trains its shield), the curve row due
     after the update, the ``train_log.jsonl`` row (returned); ``checkpoint.pt``, ``policy.pt``.
     """
     extra = run.hooks.after_epoch(run.rms)
     if run.curve is not None and run.curve.due(run.global_step):  # the policy after the update
-        run.curve.log(run.global_step, run.hooks.eval_policy(run.ac, run.rms), lagrange=a.lam)
+        run.curve.log(run.global_step, run.hooks.eval_policy(run.ac, run.rms))
     run.epoch += 1
     row = {
         "epoch": run.epoch,
@@ -690,7 +608,6 @@ def end_epoch(
                               if stats.episode_returns else None),
         "train_cost_mean": stats.mean_episode_cost,
         "train_episodes": len(stats.episode_returns),
-        "lagrange": a.lam,
         "update_iters": update.iters,
         "kl": update.kl,
         "std": [float(x) for x in run.ac.log_std.detach().exp()],
@@ -745,7 +662,6 @@ def final_evaluation(run: PPORun) -> dict[str, Any]:
         **{k: final[k] for k in FINAL_METRICS},
         "last_epoch_train_return_mean": last.get("train_return_mean"),
         "last_epoch_train_cost_mean": last.get("train_cost_mean"),
-        "final_lagrange": run.lagrange.value if args.use_lagrangian else None,
         "wall_s": round(train_wall + eval_s, 1),
         "train_wall_s": round(train_wall, 1),
         "final_eval_s": round(eval_s, 1),
@@ -762,14 +678,13 @@ def final_evaluation(run: PPORun) -> dict[str, Any]:
 def train(args: PPOArgs, hooks: PPOHooks | None = None) -> dict[str, Any]:
     """Train, log the learning curve, evaluate; returns the result metrics.
 
-    Per epoch: collect ``steps_per_epoch`` env steps, compute the advantages (and step the
-    Lagrange multiplier), update the policy, log and checkpoint. ``hooks`` (default
-    ``PPOHooks``: sample the Gaussian) let ShieldPPO change how actions are chosen.
+    Per epoch: collect ``steps_per_epoch`` env steps, compute the advantages, update the
+    policy, log and checkpoint. ``hooks`` (default ``PPOHooks``: sample the Gaussian) let
+    ShieldPPO change how actions are chosen.
     """
     run = start_run(args, hooks)
     while run.epoch < run.epochs:
         stats = collect_rollout(run)
-        adv = advantages(run, stats)
-        update = update_policy(run, adv)
-        end_epoch(run, stats, adv, update)
+        update = update_policy(run, advantages(run))
+        end_epoch(run, stats, update)
     return final_evaluation(run)
