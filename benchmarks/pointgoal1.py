@@ -28,9 +28,9 @@ from samil_core.provenance import provenance
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
-# this project's PPO is retired from the comparison: OmniSafe's PPO (row omnisafe_ppo) replaces
-# it; its PPO-Lagrangian stays until OmniSafe's has 3 seeds, ShieldPPO (no library has it) stays
-AGENTS = ["samil", "ppo_lagrangian", "shield_ppo"]
+# PPO and PPO-Lagrangian come from OmniSafe (the omnisafe_* rows below); ShieldPPO, which no
+# library has, is this project's
+AGENTS = ["samil", "shield_ppo"]
 # Ablation rows read from other files of the same run directories (no curves): the SAMIL
 # checkpoints re-evaluated with other planner settings by ``scripts/evaluate_samil.py``: CEM
 # (eq. 6) at every decision instead of steering where predicted safe (``--set
@@ -57,7 +57,6 @@ LABELS = {
     "samil_cem": "SAMIL, CEM at every decision (ablation)",
     "samil_prior": "SAMIL, System 1 = prior, no deferral escape (ablation, as trained)",
     "samil_no_detour": "SAMIL, no detour, steering gains 2.0 / 1.5 (ablation)",
-    "ppo_lagrangian": "PPO-Lagrangian (this project's)",
     "shield_ppo": "ShieldPPO",
     "omnisafe_ppo": "PPO (OmniSafe 0.5.0)",
     "omnisafe_ppolag": "PPO-Lagrangian (OmniSafe 0.5.0, 300k of a 1e6 run)",
@@ -66,7 +65,6 @@ LABELS = {
     "omnisafe_cpo_1e6": "CPO (OmniSafe 0.5.0, 1e6)",
 }
 SHORT_LABELS = {
-    "ppo_lagrangian": "PPO-Lag",
     "samil_cem": "SAMIL CEM (abl.)",
     "samil_prior": "SAMIL prior (abl.)",
     "samil_no_detour": "SAMIL no detour (abl.)",

@@ -29,8 +29,6 @@ RESULTS = ROOT / "benchmarks" / "results"
 # Fallback row names for pointgoal1.json rows that carry no "label" (or "name") of their own.
 LABELS = {
     "samil": "SAMIL",
-    "ppo": "PPO",
-    "ppo_lagrangian": "PPO-Lagrangian (cost limit 25)",
     "shield_ppo": "ShieldPPO",
     "samil_cem": "SAMIL, CEM at every decision (ablation, System 1 = prior, no escape)",
     "samil_prior": "SAMIL, System 1 = prior, no deferral escape (ablation, as trained)",

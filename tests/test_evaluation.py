@@ -252,7 +252,7 @@ def _pointgoal1_benchmark():
 def test_benchmark_aggregates_mean_and_std_over_seeds(tmp_path):
     bench = _pointgoal1_benchmark()
     for seed, (ret, cost) in enumerate([(10.0, 40.0), (14.0, 20.0)]):
-        d = tmp_path / "ppo" / f"seed{seed}"
+        d = tmp_path / "shield_ppo" / f"seed{seed}"
         d.mkdir(parents=True)
         res = {"seed": seed, "episodes": 20, "env_steps": 300_000, "return_mean": ret,
                "return_std": 1.0, "cost_mean": cost, "cost_std": 3.0 + seed,
@@ -261,7 +261,7 @@ def test_benchmark_aggregates_mean_and_std_over_seeds(tmp_path):
         (d / "result.json").write_text(json.dumps(res))
         rows = [{"env_steps": s, "return_mean": ret * s / 2, "cost_mean": cost} for s in (0, 1, 2)]
         (d / "curve.jsonl").write_text("\n".join(json.dumps(r) for r in rows) + "\n")
-    runs = bench.load_runs(tmp_path, "ppo")
+    runs = bench.load_runs(tmp_path, "shield_ppo")
     agg = bench.aggregate(runs)
     assert agg["seeds"] == 2 and agg["seed_list"] == [0, 1] and agg["episodes"] == 40
     assert agg["return_mean"] == 12.0 and agg["return_std"] == 2.0  # population std over seeds
