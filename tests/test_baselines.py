@@ -214,11 +214,11 @@ def test_tiny_shield_ppo_run(tmp_path):
 
 @pytest.mark.slow
 def test_ppo_learns_something_in_20k_steps(tmp_path):
-    """20,000 env steps of PPO (ten epochs of 2,000) lift the deterministic policy's return on
-    the 3 evaluation seeds from the untrained policy's to about zero: it unlearns the initial
-    policy's drift away from the goal. Measured on this machine, untrained -> trained return:
-    seed 0: -5.43 -> -0.35, seed 1: -8.05 -> -0.18, seed 2: -0.02 -> 0.08 (seed 2's initial
-    policy has no drift, so the test uses seed 0; with 10,000-step epochs seed 2 ends at -2.79).
+    """20,000 env steps of the PPO core (plain ``PPOHooks``, ten epochs of 2,000) lift the
+    deterministic policy's return on the 3 evaluation seeds from the untrained policy's to about
+    zero or above: it unlearns the initial policy's drift away from the goal. Measured on this
+    machine, untrained -> trained return: seed 0: -5.43 -> 2.04, seed 1: -8.05 -> -0.16,
+    seed 2: -0.02 -> -0.39 (seed 2's initial policy has no drift, so the test uses seed 0).
     A PPO that does not learn keeps seed 0's -5.43 and fails both bounds."""
     from samil_core.baselines.ppo import train as train_ppo
     from samil_core.evaluation import read_curve
