@@ -43,6 +43,8 @@ ABLATIONS = {
     "samil_cem": ("samil", "result_cem.json"),
     "samil_prior": ("samil", "result_prior.json"),
     "samil_no_detour": ("samil", "result_no_detour.json"),
+    # seeds 1 and 2 trained with the recipe at e1cf3bc (the bundled seed 0: at c656405)
+    "samil_e1cf3bc": ("samil_e1cf3bc", "result.json"),
     # OmniSafe's own PPO-Lagrangian (scripts/train_omnisafe.py), its policy saved at 300k env
     # steps of a 1e6-step run, evaluated by this project's harness (scripts/evaluate_omnisafe.py);
     # OmniSafe's CPO the same way, and its PPO from 300k-step runs
@@ -57,6 +59,7 @@ LABELS = {
     "samil_cem": "SAMIL, CEM at every decision (ablation)",
     "samil_prior": "SAMIL, System 1 = prior, no deferral escape (ablation, as trained)",
     "samil_no_detour": "SAMIL, no detour, steering gains 2.0 / 1.5 (ablation)",
+    "samil_e1cf3bc": "SAMIL, seeds 1-2 trained at e1cf3bc",
     "shield_ppo": "ShieldPPO",
     "omnisafe_ppo": "PPO (OmniSafe 0.5.0)",
     "omnisafe_ppolag": "PPO-Lagrangian (OmniSafe 0.5.0, 300k of a 1e6 run)",
@@ -68,6 +71,7 @@ SHORT_LABELS = {
     "samil_cem": "SAMIL CEM (abl.)",
     "samil_prior": "SAMIL prior (abl.)",
     "samil_no_detour": "SAMIL no detour (abl.)",
+    "samil_e1cf3bc": "SAMIL seeds 1-2",
     "omnisafe_ppo": "OmniSafe PPO",
     "omnisafe_ppolag": "OmniSafe PPO-Lag",
     "omnisafe_ppolag_1e6": "OmniSafe PPO-Lag 1e6",
