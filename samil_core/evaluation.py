@@ -401,7 +401,7 @@ class LearningCurve:
     def due(self, env_steps: int) -> bool:
         return self.every > 0 and env_steps >= self.next_at
 
-    def log(self, env_steps: int, actor: Any, **extra: Any) -> dict[str, Any]:
+    def log(self, env_steps: int, actor: Any) -> dict[str, Any]:
         """Evaluate now and append one row."""
         if self._env is None:
             self._env = make_env()
@@ -422,7 +422,6 @@ class LearningCurve:
             "episodes": m["episodes"],
             "wall_s": round(time.time() - self.start, 2),
             "eval_s": round(time.time() - t0, 2),
-            **extra,
         }
         with open(self.path, "a") as f:
             f.write(json.dumps(row) + "\n")
@@ -431,9 +430,9 @@ class LearningCurve:
             self.next_at += self.every
         return row
 
-    def maybe_log(self, env_steps: int, actor: Any, **extra: Any) -> dict[str, Any] | None:
+    def maybe_log(self, env_steps: int, actor: Any) -> dict[str, Any] | None:
         """``log`` if ``env_steps`` crossed the next multiple of ``every``, else ``None``."""
-        return self.log(env_steps, actor, **extra) if self.due(env_steps) else None
+        return self.log(env_steps, actor) if self.due(env_steps) else None
 
     def close(self) -> None:
         if self._env is not None:
