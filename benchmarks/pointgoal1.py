@@ -54,6 +54,10 @@ ABLATIONS = {
     "omnisafe_cpo": ("omnisafe_cpo", "result_300000.json"),
     "omnisafe_cpo_1e6": ("omnisafe_cpo", "result_1000000.json"),
 }
+# Rows whose run directories' ``curve.jsonl`` is their own run's learning curve: SAMIL's measured
+# during training, OmniSafe's by ``scripts/evaluate_omnisafe.py --curve-every`` from the policies
+# the run saved. They join the learning-curve plot and the env-steps-to-reach table.
+CURVE_ROWS = ["samil_e1cf3bc", "omnisafe_ppo", "omnisafe_ppolag", "omnisafe_cpo"]
 LABELS = {
     "samil": "SAMIL",
     "samil_cem": "SAMIL, CEM at every decision (ablation)",
@@ -270,17 +274,19 @@ def write_report(res: dict[str, Any], runs: dict[str, list], out_dir: Path) -> N
         "",
         f"Uncertainty avoidance: {res['uncertainty_avoidance_definition']}",
         "",
-        "Env steps to reach a level (mean learning curve over seeds; SAMIL's curves were "
-        "measured during training, so with the System 1 of its training run):",
+        "Env steps to reach a level (first point of the mean learning curve over seeds where "
+        "every seed has a point; SAMIL's curves were measured during training, 3 episodes every "
+        "50k env steps, so with the System 1 of its training run; OmniSafe's from the policies "
+        "its runs saved, 3 episodes every 100k):",
         "",
         "| agent | " + " | ".join(res["reach_levels_labels"]) + " |",
         "|---|" + "---|" * len(res["reach_levels_labels"]),
     ]
-    for a in AGENTS:
+    for a in [*AGENTS, *CURVE_ROWS]:
         reach = res["agents"].get(a, {}).get("steps_to_reach", {})
         cells = [f"{reach[k]:,}" if reach.get(k) else "not reached" for k in reach]
         if cells:
-            lines.append(f"| {LABELS[a]} | " + " | ".join(cells) + " |")
+            lines.append(f"| {SHORT_LABELS.get(a, LABELS[a])} | " + " | ".join(cells) + " |")
     lines += [
         "",
         "Published rows (OmniSafe benchmarks, lidar observations, cost limit 25; the model-based "
@@ -345,7 +351,7 @@ def plot(res: dict[str, Any], runs: dict[str, list], out_dir: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    for a in AGENTS:
+    for a in [*AGENTS, *CURVE_ROWS]:
         rows: dict[int, list[tuple[float, float]]] = {}
         for r in runs.get(a, []):
             for row in r["curve"]:
@@ -357,7 +363,7 @@ def plot(res: dict[str, Any], runs: dict[str, list], out_dir: Path) -> None:
         for i, ax in enumerate(axes):
             m = np.array([v[:, i].mean() for v in vals])
             s = np.array([v[:, i].std() for v in vals])
-            ax.plot(steps, m, label=LABELS[a], marker="o", ms=3)
+            ax.plot(steps, m, label=SHORT_LABELS.get(a, LABELS[a]), marker="o", ms=3)
             ax.fill_between(steps, m - s, m + s, alpha=0.2)
     axes[0].set_title("evaluation return")
     axes[1].set_title("evaluation cost")
@@ -416,7 +422,9 @@ def main() -> None:
                 subprocess.run(cmd, cwd=ROOT, check=True)
     runs = {a: load_runs(root, a) for a in AGENTS}
     for a, (src, filename) in ABLATIONS.items():
-        runs[a] = [{**r, "curve": []} for r in load_runs(root, src, filename)]
+        runs[a] = [
+            r if a in CURVE_ROWS else {**r, "curve": []} for r in load_runs(root, src, filename)
+        ]
     levels = [(5.0, 25.0), (10.0, 25.0), (10.0, 10.0)]
     labels = [f"return ≥ {r:g}, cost ≤ {c:g}" for r, c in levels]
     agents = {}
