@@ -356,9 +356,10 @@ def plot(res: dict[str, Any], runs: dict[str, list], out_dir: Path) -> None:
         for r in runs.get(a, []):
             for row in r["curve"]:
                 rows.setdefault(row["env_steps"], []).append((row["return_mean"], row["cost_mean"]))
-        if not rows:
+        n = len(runs.get(a, []))
+        steps = sorted(s for s in rows if len(rows[s]) == n)  # points every seed has
+        if not steps:
             continue
-        steps = sorted(rows)
         vals = [np.array(rows[s]) for s in steps]
         for i, ax in enumerate(axes):
             m = np.array([v[:, i].mean() for v in vals])
