@@ -45,6 +45,8 @@ ABLATIONS = {
     "samil_no_detour": ("samil", "result_no_detour.json"),
     # seeds 1 and 2 trained with the recipe at e1cf3bc (the bundled seed 0: at c656405)
     "samil_e1cf3bc": ("samil_e1cf3bc", "result.json"),
+    # the 1e6 runs trained at 2e8a3a4, their 300k snapshots (--snapshot-at 300000)
+    "samil_1e6_300k": ("samil_1e6_2e8a3a4", "result_300000.json"),
     # OmniSafe's own PPO-Lagrangian (scripts/train_omnisafe.py), its policy saved at 300k env
     # steps of a 1e6-step run, evaluated by this project's harness (scripts/evaluate_omnisafe.py);
     # OmniSafe's CPO the same way, and its PPO from 300k-step runs
@@ -57,13 +59,14 @@ ABLATIONS = {
 # Rows whose run directories' ``curve.jsonl`` is their own run's learning curve: SAMIL's measured
 # during training, OmniSafe's by ``scripts/evaluate_omnisafe.py --curve-every`` from the policies
 # the run saved. They join the learning-curve plot and the env-steps-to-reach table.
-CURVE_ROWS = ["samil_e1cf3bc", "omnisafe_ppo", "omnisafe_ppolag", "omnisafe_cpo"]
+CURVE_ROWS = ["samil_e1cf3bc", "samil_1e6_300k", "omnisafe_ppo", "omnisafe_ppolag", "omnisafe_cpo"]
 LABELS = {
     "samil": "SAMIL",
     "samil_cem": "SAMIL, CEM at every decision (ablation)",
     "samil_prior": "SAMIL, System 1 = prior, no deferral escape (ablation, as trained)",
     "samil_no_detour": "SAMIL, no detour, steering gains 2.0 / 1.5 (ablation)",
     "samil_e1cf3bc": "SAMIL, seeds 1-2 trained at e1cf3bc",
+    "samil_1e6_300k": "SAMIL, 300k of a 1e6 run (trained at 2e8a3a4)",
     "shield_ppo": "ShieldPPO",
     "omnisafe_ppo": "PPO (OmniSafe 0.5.0)",
     "omnisafe_ppolag": "PPO-Lagrangian (OmniSafe 0.5.0, 300k of a 1e6 run)",
@@ -76,6 +79,7 @@ SHORT_LABELS = {
     "samil_prior": "SAMIL prior (abl.)",
     "samil_no_detour": "SAMIL no detour (abl.)",
     "samil_e1cf3bc": "SAMIL seeds 1-2",
+    "samil_1e6_300k": "SAMIL 1e6 run",
     "omnisafe_ppo": "OmniSafe PPO",
     "omnisafe_ppolag": "OmniSafe PPO-Lag",
     "omnisafe_ppolag_1e6": "OmniSafe PPO-Lag 1e6",
@@ -172,8 +176,10 @@ def load_runs(root: Path, agent: str, filename: str = "result.json") -> list[dic
             log = d / "train_log.jsonl"
             if "checkpoint_env_steps" in r:  # a re-evaluation (scripts/evaluate_samil.py)
                 r["env_steps"], r["seed"] = r["checkpoint_env_steps"], r["checkpoint_seed"]
-                if "wall_s" not in r and log.exists():  # the run's training time
-                    r["wall_s"] = read_curve(log)[-1]["wall_s"]
+                if "wall_s" not in r and log.exists():  # the run's training time to there
+                    rows = read_curve(log)
+                    at = [x for x in rows if x["env_steps"] == r["env_steps"]]
+                    r["wall_s"] = (at or rows)[-1]["wall_s"]
             runs.append(r)
     return runs
 
