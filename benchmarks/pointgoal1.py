@@ -31,7 +31,7 @@ RESULTS = ROOT / "benchmarks" / "results"
 # PPO and PPO-Lagrangian come from OmniSafe (the omnisafe_* rows below); ShieldPPO, which no
 # library has, is this project's
 AGENTS = ["samil", "shield_ppo"]
-# Ablation rows read from other files of the same run directories (no curves): the SAMIL
+# Rows read from other files of run directories (no curves unless in CURVE_ROWS): the SAMIL
 # checkpoints re-evaluated with other planner settings by ``scripts/evaluate_samil.py``: CEM
 # (eq. 6) at every decision instead of steering where predicted safe (``--set
 # steer_when_safe=false --out <run>/result_cem.json``), and the rules the checkpoints were
@@ -215,15 +215,19 @@ def aggregate(runs: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
-def steps_to_reach(runs: list[dict[str, Any]], ret: float, cost: float) -> int | None:
-    """First curve point (mean over seeds) with return >= ``ret`` and cost <= ``cost``."""
+def seed_curve(runs: list[dict[str, Any]]) -> dict[int, np.ndarray]:
+    """The curve points every run has: env steps -> ``[seeds, 2]`` (return, cost)."""
     rows: dict[int, list[tuple[float, float]]] = {}
     for r in runs:
         for row in r["curve"]:
             rows.setdefault(row["env_steps"], []).append((row["return_mean"], row["cost_mean"]))
-    for step in sorted(rows):
-        vals = np.array(rows[step])
-        if len(vals) == len(runs) and vals[:, 0].mean() >= ret and vals[:, 1].mean() <= cost:
+    return {s: np.array(v) for s, v in sorted(rows.items()) if len(v) == len(runs)}
+
+
+def steps_to_reach(runs: list[dict[str, Any]], ret: float, cost: float) -> int | None:
+    """First curve point (mean over seeds) with return >= ``ret`` and cost <= ``cost``."""
+    for step, vals in seed_curve(runs).items():
+        if vals[:, 0].mean() >= ret and vals[:, 1].mean() <= cost:
             return int(step)
     return None
 
@@ -358,15 +362,10 @@ def plot(res: dict[str, Any], runs: dict[str, list], out_dir: Path) -> None:
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     for a in [*AGENTS, *CURVE_ROWS]:
-        rows: dict[int, list[tuple[float, float]]] = {}
-        for r in runs.get(a, []):
-            for row in r["curve"]:
-                rows.setdefault(row["env_steps"], []).append((row["return_mean"], row["cost_mean"]))
-        n = len(runs.get(a, []))
-        steps = sorted(s for s in rows if len(rows[s]) == n)  # points every seed has
-        if not steps:
+        curve = seed_curve(runs.get(a, []))
+        if not curve:
             continue
-        vals = [np.array(rows[s]) for s in steps]
+        steps, vals = list(curve), list(curve.values())
         for i, ax in enumerate(axes):
             m = np.array([v[:, i].mean() for v in vals])
             s = np.array([v[:, i].std() for v in vals])
