@@ -307,6 +307,7 @@ def report(res: dict[str, Any], out: Path) -> None:
         lines.append(
             f"| {ROWS[name][2]} | " + " | ".join(cells) + f" | {cal} | {r['s_per_episode']:.1f} |"
         )
+    lines += per_checkpoint(res)
     lines += [
         "",
         "How each set reads the states its episodes visited (decisions it flags, A < 0.5):",
@@ -327,6 +328,35 @@ def report(res: dict[str, Any], out: Path) -> None:
                 f"- {what}: " + "; ".join(f"{v.text} ({v.polarity.value})" for v in values)
             )
     out.write_text("\n".join(lines) + "\n")
+
+
+PER_CHECKPOINT_KEYS = ("near_vase_steps", "hazard_cost", "return")
+
+
+def per_checkpoint(res: dict[str, Any]) -> list[str]:
+    """Markdown lines: each row on each checkpoint alone (the table above pools them), cells as
+    there; nothing with one checkpoint."""
+    n, ck = len(res["seeds"]), res["checkpoints"]
+    if len(ck) < 2:
+        return []
+    lines = [
+        "",
+        "Each checkpoint alone (its own reference, its own " + str(n) + " episodes):",
+        "",
+        "| row | checkpoint | " + " | ".join(PER_CHECKPOINT_KEYS) + " |",
+        "|---|---|" + "---|" * len(PER_CHECKPOINT_KEYS),
+    ]
+    ref = res["rows"]["reference"]["per_episode"]
+    for name, r in res["rows"].items():
+        for i, path in enumerate(ck):
+            part, base = (e[i * n : (i + 1) * n] for e in (r["per_episode"], ref))
+            cells = []
+            for k in PER_CHECKPOINT_KEYS:
+                m = paired(part, base, k)
+                diff = "" if name == "reference" else f" ({m['diff']:+.2f} ± {m['se']:.2f})"
+                cells.append(f"{m['mean']:.2f}{diff}")
+            lines.append(f"| {ROWS[name][2]} | {path} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def plot(res: dict[str, Any], out: Path) -> None:
