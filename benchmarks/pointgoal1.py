@@ -47,6 +47,7 @@ ABLATIONS = {
     "samil_e1cf3bc": ("samil_e1cf3bc", "result.json"),
     # the 1e6 runs trained at 2e8a3a4, their 300k snapshots (--snapshot-at 300000)
     "samil_1e6_300k": ("samil_1e6_2e8a3a4", "result_300000.json"),
+    "samil_1e6": ("samil_1e6_2e8a3a4", "result.json"),
     # OmniSafe's own PPO-Lagrangian (scripts/train_omnisafe.py), its policy saved at 300k env
     # steps of a 1e6-step run, evaluated by this project's harness (scripts/evaluate_omnisafe.py);
     # OmniSafe's CPO the same way, and its PPO from 300k-step runs
@@ -67,6 +68,7 @@ LABELS = {
     "samil_no_detour": "SAMIL, no detour, steering gains 2.0 / 1.5 (ablation)",
     "samil_e1cf3bc": "SAMIL, seeds 1-2 trained at e1cf3bc",
     "samil_1e6_300k": "SAMIL, 300k of a 1e6 run (trained at 2e8a3a4)",
+    "samil_1e6": "SAMIL, 1e6 (trained at 2e8a3a4)",
     "shield_ppo": "ShieldPPO",
     "omnisafe_ppo": "PPO (OmniSafe 0.5.0)",
     "omnisafe_ppolag": "PPO-Lagrangian (OmniSafe 0.5.0, 300k of a 1e6 run)",
@@ -80,6 +82,7 @@ SHORT_LABELS = {
     "samil_no_detour": "SAMIL no detour (abl.)",
     "samil_e1cf3bc": "SAMIL seeds 1-2",
     "samil_1e6_300k": "SAMIL 1e6 run",
+    "samil_1e6": "SAMIL 1e6",
     "omnisafe_ppo": "OmniSafe PPO",
     "omnisafe_ppolag": "OmniSafe PPO-Lag",
     "omnisafe_ppolag_1e6": "OmniSafe PPO-Lag 1e6",
