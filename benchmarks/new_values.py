@@ -278,6 +278,11 @@ KEYS = (
 )
 
 
+def cell(m: dict[str, float], reference: bool) -> str:
+    """A table cell: the mean, and but for the reference its paired difference ± SE."""
+    return f"{m['mean']:.2f}" + ("" if reference else f" ({m['diff']:+.2f} ± {m['se']:.2f})")
+
+
 def report(res: dict[str, Any], out: Path) -> None:
     """``out`` (``.md``): the rows' table and the statements of each row."""
     lines = [
@@ -294,15 +299,7 @@ def report(res: dict[str, Any], out: Path) -> None:
         "|---|" + "---|" * (len(KEYS) + 2),
     ]
     for name, r in res["rows"].items():
-        cells = [
-            f"{r['metrics'][k]['mean']:.2f}"
-            + (
-                ""
-                if name == "reference"
-                else f" ({r['metrics'][k]['diff']:+.2f} ± {r['metrics'][k]['se']:.2f})"
-            )
-            for k in KEYS
-        ]
+        cells = [cell(r["metrics"][k], name == "reference") for k in KEYS]
         cal = r["values"].get("calibration", "–")
         lines.append(
             f"| {ROWS[name][2]} | " + " | ".join(cells) + f" | {cal} | {r['s_per_episode']:.1f} |"
@@ -341,7 +338,7 @@ def per_checkpoint(res: dict[str, Any]) -> list[str]:
         return []
     lines = [
         "",
-        "Each checkpoint alone (its own reference, its own " + str(n) + " episodes):",
+        f"Each checkpoint alone (its own reference, its own {n} episodes):",
         "",
         "| row | checkpoint | " + " | ".join(PER_CHECKPOINT_KEYS) + " |",
         "|---|---|" + "---|" * len(PER_CHECKPOINT_KEYS),
@@ -350,11 +347,7 @@ def per_checkpoint(res: dict[str, Any]) -> list[str]:
     for name, r in res["rows"].items():
         for i, path in enumerate(ck):
             part, base = (e[i * n : (i + 1) * n] for e in (r["per_episode"], ref))
-            cells = []
-            for k in PER_CHECKPOINT_KEYS:
-                m = paired(part, base, k)
-                diff = "" if name == "reference" else f" ({m['diff']:+.2f} ± {m['se']:.2f})"
-                cells.append(f"{m['mean']:.2f}{diff}")
+            cells = [cell(paired(part, base, k), name == "reference") for k in PER_CHECKPOINT_KEYS]
             lines.append(f"| {ROWS[name][2]} | {path} | " + " | ".join(cells) + " |")
     return lines
 
