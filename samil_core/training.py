@@ -749,7 +749,22 @@ def start_run(args: TrainArgs) -> Run:
         run.start = time.time() - st["wall_s"]
         cpu = st.get("cpu_s")
         run.cpu_start = None if cpu is None else time.process_time() - cpu
+        forget_unsaved_chunks(run.out / "train_log.jsonl", run.chunk)
     return run
+
+
+def forget_unsaved_chunks(log: Path, chunk: int) -> None:
+    """Cut ``log`` (``train_log.jsonl``) at its first row for a chunk after ``chunk``, the last
+    one ``state.pt`` holds: a run stopped after that row was written but before the next save
+    redoes the chunk (and what followed it) when resumed, and would otherwise log it twice."""
+    if not log.exists():
+        return
+    rows = log.read_text().splitlines()
+    late = [
+        i for i, r in enumerate(rows) if isinstance(c := json.loads(r)["chunk"], int) and c > chunk
+    ]
+    if late:
+        atomic_write_bytes(log, "".join(f"{r}\n" for r in rows[: late[0]]).encode())
 
 
 def explore(run: Run, bar: tqdm | None) -> None:

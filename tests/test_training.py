@@ -320,6 +320,23 @@ def test_stages_explore_fit_world_model_and_goal_prior(tmp_path):
     assert torch.equal(resumed.agent.encoder.standardizer.mean, run.agent.encoder.standardizer.mean)
 
 
+def test_a_resumed_run_forgets_the_log_rows_its_state_does_not_hold(tmp_path):
+    """A run stopped after logging chunks 2-3 and "final" but with ``state.pt`` at chunk 1 redoes
+    them when resumed: its log keeps chunk 1 only, so nothing is logged twice."""
+    import json
+
+    from samil_core.training import forget_unsaved_chunks
+
+    log = tmp_path / "train_log.jsonl"
+    rows = [{"chunk": c, "nll": 0.1} for c in (1, 2, 3)] + [{"chunk": "final"}]
+    log.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    forget_unsaved_chunks(log, 3)
+    assert log.read_text().count("\n") == 4  # the state holds every chunk: nothing goes
+    forget_unsaved_chunks(log, 1)
+    assert [json.loads(r)["chunk"] for r in log.read_text().splitlines()] == [1]
+    forget_unsaved_chunks(tmp_path / "absent.jsonl", 0)  # no log yet: nothing to do
+
+
 @pytest.mark.slow
 def test_collect_chunk_then_final_stages_write_a_loadable_checkpoint(tmp_path):
     """The rest of ``train`` on the tiny budget: one agent-collected episode, the final fit and
