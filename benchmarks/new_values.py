@@ -300,11 +300,12 @@ def report(res: dict[str, Any], out: Path) -> None:
     ]
     for name, r in res["rows"].items():
         cells = [cell(r["metrics"][k], name == "reference") for k in KEYS]
-        cal = r["values"].get("calibration", "–")
+        cal = r["values"][0].get("calibration", "–")
         lines.append(
             f"| {ROWS[name][2]} | " + " | ".join(cells) + f" | {cal} | {r['s_per_episode']:.1f} |"
         )
     lines += per_checkpoint(res)
+    lines += distill_lines(res)
     lines += [
         "",
         "How each set reads the states its episodes visited (decisions it flags, A < 0.5):",
@@ -349,6 +350,22 @@ def per_checkpoint(res: dict[str, Any]) -> list[str]:
             part, base = (e[i * n : (i + 1) * n] for e in (r["per_episode"], ref))
             cells = [cell(paired(part, base, k), name == "reference") for k in PER_CHECKPOINT_KEYS]
             lines.append(f"| {ROWS[name][2]} | {path} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def distill_lines(res: dict[str, Any]) -> list[str]:
+    """Markdown lines: for each checkpoint, the risk signal's AUROC on held-out transitions per
+    value family before and after ``distill`` (nothing without the distilled row)."""
+    row = res["rows"].get("vase_distilled")
+    if row is None:
+        return []
+    lines = ["", "Risk AUROC on held-out transitions, before -> after `distill`:", ""]
+    for path, v in zip(res["checkpoints"], row["values"], strict=True):
+        auc = v["distill"]["risk_auroc"]
+        fams = ", ".join(
+            f"{k} {auc['before'][k]:.3f} -> {auc['after'][k]:.3f}" for k in auc["after"]
+        )
+        lines.append(f"- {path}: {fams}")
     return lines
 
 
@@ -404,7 +421,7 @@ def main() -> None:
     res: dict[str, Any] = {"env_id": a.env, "episodes": len(seeds) * len(checkpoints)}
     res.update(seeds=seeds, checkpoints=checkpoints, rows={})
     per_row: dict[str, list[dict]] = {r: [] for r in rows}
-    info: dict[str, dict] = {}
+    info: dict[str, list[dict]] = {r: [] for r in rows}  # per checkpoint
     timing: dict[str, float] = {r: 0.0 for r in rows}
     done = Path(a.out) / f"{stem}.rows"  # one file per finished (checkpoint, row): resumable
     done.mkdir(exist_ok=True)
@@ -417,14 +434,15 @@ def main() -> None:
                 if c["commit"] != code_version() or c["seeds"] != seeds or c["checkpoint"] != ck:
                     sys.exit(f"{cached} is from another commit, seed list or checkpoint")
                 per_row[r] += c["episodes"]
-                info[r], timing[r] = c["values"], timing[r] + c["seconds"]
+                info[r].append(c["values"])
+                timing[r] += c["seconds"]
                 print(r, "from", cached, flush=True)
                 continue
-            pv, info[r] = plan_values(agent, manifest, r, text, states)
+            pv, values = plan_values(agent, manifest, r, text, states)
             actor = agent
             if r == "vase_distilled":  # a copy of the agent learns the set; nothing at plan time
                 actor, _ = SamilAgent.load(ck)
-                info[r]["distill"] = distilled(actor, manifest, pv, text)
+                values["distill"] = distilled(actor, manifest, pv, text)
                 pv = None
             t0 = time.perf_counter()
             reseed = RESEED if r == "reference_reseeded" else 0
@@ -433,13 +451,14 @@ def main() -> None:
             timing[r] += seconds
             episodes = per_row[r][-len(seeds) :]
             c = {"commit": code_version(), "seeds": seeds, "checkpoint": ck, "seconds": seconds}
-            cached.write_text(json.dumps(c | {"values": info[r], "episodes": episodes}) + "\n")
+            cached.write_text(json.dumps(c | {"values": values, "episodes": episodes}) + "\n")
+            info[r].append(values)
             print(r, {k: round(np.mean([e[k] for e in per_row[r]]), 2) for k in KEYS}, flush=True)
     ref = per_row["reference"]
     for r in rows:
         res["rows"][r] = {
             "metrics": {k: paired(per_row[r], ref, k) for k in KEYS},
-            "values": info[r],
+            "values": info[r],  # one per checkpoint
             "statements": [(v.text, v.polarity.value) for v in ROWS[r][0]],
             "s_per_episode": timing[r] / max(len(per_row[r]), 1),
             "set_reading": reading(per_row[r]),
