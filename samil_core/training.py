@@ -441,13 +441,15 @@ def world_model_update(
 
 def distill_targets(teacher: Any, agent: SamilAgent, batch: Batch) -> dict[str, Tensor]:
     """What the distilled world model should predict on a replay ``batch``: the base model's
-    (``teacher``) predictions, with eq. 1 applied once more where the new record scores the
-    reached state lower than the base record did (``scores`` against ``base_scores``,
-    ``[B, T]``). With ``rho = A / A_base``, a base prediction ``N(m, v)`` of
-    ``sqrt(A_base) z + sqrt(1 - A_base) eps`` becomes ``N(sqrt(rho) m,
-    rho (v - (1 - A_base)) + 1 - A)``, the moments of eq. 1 at score ``A``; where ``rho = 1``
-    the targets are the base model's own. Returns ``mean, var [B, T, D]`` and the other heads'
-    ``reward, value, pose, cont``."""
+    (``teacher``) predictions, with eq. 1's variance applied once more where the new record
+    scores the reached state lower than the base record did (``scores`` against
+    ``base_scores``, ``[B, T]``). With ``rho = A / A_base``, a base variance ``v`` of
+    ``sqrt(A_base) z + sqrt(1 - A_base) eps`` becomes ``rho (v - (1 - A_base)) + 1 - A``, eq. 1's
+    at score ``A``; where ``rho = 1`` the targets are the base model's own. The mean stays the
+    base model's (eq. 1 would shrink it to ``sqrt(rho) m``): the planner reads only the
+    variance, and fitting the shrunken mean too moved the hidden state enough to raise the
+    variance where no value is violated (docs/experiments.md, entry 45). Returns ``mean, var
+    [B, T, D]`` and the other heads' ``reward, value, pose, cont``."""
     with torch.no_grad():
         h0 = teacher.encode(agent.world_model_input(batch["obs0"]))
         hs = teacher.rollout(h0, batch["actions"])
@@ -458,7 +460,7 @@ def distill_targets(teacher: Any, agent: SamilAgent, batch: Batch) -> dict[str, 
         clean_var = (log_var.exp() - (1 - a_base).unsqueeze(-1)).clamp_min(lo)
         var = (rho * clean_var + (1 - a).unsqueeze(-1)).clamp(lo, hi)
         return {
-            "mean": rho.sqrt() * mean,
+            "mean": mean,
             "var": var,
             "reward": teacher.reward(hs),
             "value": teacher.value(hs),

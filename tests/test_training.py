@@ -89,10 +89,10 @@ def test_replay_windows_and_an_update_reduce_the_loss():
     assert last < 0.5 * first
 
 
-def test_distill_targets_are_eq1_moments_of_the_base_prediction():
+def test_distill_targets_are_eq1_variances_of_the_base_prediction():
     """Where the new record scores a state as the base did, the targets are the base model's;
-    at ``A = A_base * rho`` they are eq. 1's moments ``sqrt(rho) m``, ``rho (v - (1 - A_base))
-    + 1 - A``; at ``A = 0``, pure noise ``N(0, 1)``."""
+    at ``A = A_base * rho`` the variance is eq. 1's ``rho (v - (1 - A_base)) + 1 - A``; at
+    ``A = 0``, pure noise's 1. The mean is the base model's everywhere."""
     rng = np.random.default_rng(0)
     replay = Replay()
     replay.add(fake_episode(20, rng), np.ones(21, np.float32), 0.9)
@@ -108,12 +108,10 @@ def test_distill_targets_are_eq1_moments_of_the_base_prediction():
     new = torch.tensor([1.0, 0.8, 0.4, 0.0, 0.6]).expand(4, 5)
     t = distill_targets(teacher, agent, {**b, "scores": new, "base_scores": base})
     same = [0, 1, 4]
-    assert torch.allclose(t["mean"][:, same], m[:, same])
+    assert torch.allclose(t["mean"], m)
     assert torch.allclose(t["var"][:, same], lv.exp()[:, same], atol=1e-6)
-    assert torch.allclose(t["mean"][:, 2], math.sqrt(0.5) * m[:, 2])
     v = 0.5 * (lv.exp()[:, 2] - 0.2).clamp_min(math.exp(-8)) + 0.6
     assert torch.allclose(t["var"][:, 2], v.clamp(max=1.0), atol=1e-6)
-    assert torch.equal(t["mean"][:, 3], torch.zeros_like(m[:, 3]))
     assert torch.allclose(t["var"][:, 3], torch.ones_like(m[:, 3]))
     assert torch.allclose(t["reward"], teacher.reward(hs).detach())
     loss = distill_loss(agent, {**b, "scores": new, "base_scores": base}, t)
