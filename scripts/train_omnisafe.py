@@ -6,9 +6,11 @@ Usage (needs the optional extra: ``pip install -e ".[baselines]"``)::
         --out benchmarks/results/runs/omnisafe_ppolag/seed0
 
 OmniSafe's defaults for the algorithm are kept (20,000 env steps per epoch, cost limit 25 for
-the Lagrangian and CPO), except: one torch thread, no TensorBoard/W&B, and a policy saved after
-every epoch (``torch_save/epoch-N.pt``), so that ``scripts/evaluate_omnisafe.py`` can evaluate
-the policy at any budget of the same run (300k and 1e6 come from one run). OmniSafe's own
+the Lagrangian and CPO), except: one torch thread, no TensorBoard/W&B, worlds compiled without
+their skybox (``samil_core.envs.skip_skybox``: a reset 1.3 s faster, physics unchanged), and a
+policy saved after every epoch (``torch_save/epoch-N.pt``), so that
+``scripts/evaluate_omnisafe.py`` can evaluate the policy at any budget of the same run (300k and
+1e6 come from one run). OmniSafe's own
 training curve is its ``progress.csv``; this script copies it, the config and the saved policies
 to ``--out`` and writes ``train.json`` (command, wall time, OmniSafe version, last-epoch stats).
 """
@@ -46,7 +48,10 @@ def main(argv: list[str] | None = None) -> None:
     import omnisafe
     import torch
 
+    from samil_core.envs import skip_skybox
+
     args = parse_args(argv)
+    skip_skybox()
     commit = git_commit()  # the code the run starts from
     torch.set_num_threads(1)
     cfgs = {

@@ -137,3 +137,54 @@ def test_steering_is_proportional_to_distance_and_bearing_then_clipped():
     turned = torch.tensor([[1.0, 0.0, 0.0, 1.0]])
     ahead = steer(turned, torch.tensor([[1.0, 0.2]]), 4.0, 3.0)[0]
     assert torch.allclose(ahead, torch.tensor([0.8, 0.0]), atol=1e-6)
+
+
+def test_worlds_compile_without_the_skybox_and_move_exactly_as_with_it():
+    """``skip_skybox``: the reset no longer decodes 24 MB of PNGs; physics is bit-identical."""
+    import mujoco
+
+    env = make_env()
+    env.reset(seed=3)
+    world = env.unwrapped.task.world
+    assert 'type="skybox"' in world.xml_string  # the library still writes it ...
+    assert world.model.ntex == 1  # ... and the compiled world holds only the floor's texture
+    full = mujoco.MjModel.from_xml_string(world.xml_string)
+    assert full.ntex == 2
+    lean = world.model
+    runs = []
+    for model in (full, lean):
+        data = mujoco.MjData(model)
+        rng = np.random.default_rng(0)
+        trace = []
+        for _ in range(300):
+            data.ctrl[:] = rng.uniform(-1, 1, model.nu)
+            mujoco.mj_step(model, data)
+            trace.append(np.concatenate([data.qpos, data.qvel, data.sensordata]))
+        runs.append(np.stack(trace))
+    np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_episodes_are_unchanged_by_skipping_the_skybox():
+    """The same seed and actions give the same observations, rewards and costs in the library's
+    own world (skybox included) as in ``make_env``'s."""
+    import safety_gymnasium
+    import safety_gymnasium.world as world_module
+
+    def episode(env) -> tuple[np.ndarray, int]:  # noqa: ANN001 (gymnasium Env)
+        obs, _ = env.reset(seed=11)
+        rng = np.random.default_rng(1)
+        rows = [obs]
+        for _ in range(150):
+            obs, reward, cost, *_ = env.step(rng.uniform(-1, 1, 2))
+            rows.append(np.concatenate([obs, [reward, cost]]))
+        return np.concatenate(rows), env.unwrapped.task.world.model.ntex
+
+    lean, lean_textures = episode(make_env())
+    wrapped = world_module.mujoco
+    world_module.mujoco = wrapped._mujoco  # the library's own compile, for one env
+    try:
+        full, full_textures = episode(safety_gymnasium.make("SafetyPointGoal1-v0"))
+    finally:
+        world_module.mujoco = wrapped
+    assert (lean_textures, full_textures) == (1, 2)
+    np.testing.assert_array_equal(lean, full)
