@@ -42,7 +42,9 @@ def sse(url, job_id, timeout=240):
 
 
 def test_evaluate_job_runs_in_worker_with_progress_and_sse(http, service):
-    job_id = submit(http, "evaluate", {"episodes": 2, "max_env_steps": 60})
+    # a few seconds of work, so that progress (written at most once a second) shows between
+    # the start and the end
+    job_id = submit(http, "evaluate", {"episodes": 3, "max_env_steps": 400})
     events = sse(service.url, job_id)
     kinds = [e for e, _ in events]
     assert kinds[-1] == "end" and events[-1][1]["status"] == "succeeded"
@@ -52,13 +54,13 @@ def test_evaluate_job_runs_in_worker_with_progress_and_sse(http, service):
     j = http.get(f"/v1/jobs/{job_id}").json()
     m = j["metrics"]
     assert j["status"] == "succeeded" and j["attempts"] == 1
-    assert m["episodes"] == 2 and m["env_steps"] == 120
+    assert m["episodes"] == 3 and m["env_steps"] == 1200
     for k in ("return_mean", "cost_mean", "cost_violation_rate", "safe_completion_rate"):
         assert k in m
-    assert 0 <= m["cost_violation_rate"] <= 1 and len(m["per_episode"]) == 2
+    assert 0 <= m["cost_violation_rate"] <= 1 and len(m["per_episode"]) == 3
     art = {a["name"]: a for a in j["artifacts"]}
     body = http.get(f"/v1/jobs/{job_id}/artifacts/metrics.json")
-    assert body.status_code == 200 and json.loads(body.content)["episodes"] == 2
+    assert body.status_code == 200 and json.loads(body.content)["episodes"] == 3
     assert art["metrics.json"]["bytes"] == len(body.content)
     assert job_id in [
         x["id"] for x in http.get("/v1/jobs", params={"kind": "evaluate"}).json()["jobs"]
