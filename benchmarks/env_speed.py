@@ -14,6 +14,8 @@ import argparse
 import json
 import sys
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 
 import numpy as np
@@ -25,34 +27,38 @@ from samil_core.envs import ENV_ID, EPISODE_STEPS, make_env  # noqa: E402
 from samil_core.provenance import provenance  # noqa: E402
 
 
-def library_env():  # noqa: ANN201 (gymnasium Env)
-    """``safety_gymnasium.make`` with the library's own compile (skybox included)."""
-    import safety_gymnasium
+@contextmanager
+def library_compile() -> Iterator[None]:
+    """While inside, Safety-Gymnasium's world module compiles with the library's own ``mujoco``
+    (skybox included), not ``make_env``'s."""
     import safety_gymnasium.world as world
 
     wrapped = world.mujoco
     world.mujoco = getattr(wrapped, "_mujoco", wrapped)
     try:
-        env = safety_gymnasium.make(ENV_ID)
-        env.reset(seed=0)  # builds its first world with the library's compile
+        yield
     finally:
         world.mujoco = wrapped
-    return env, world
 
 
-def timed_episode(env, seed: int, unwrap: object | None) -> tuple[float, float, np.ndarray]:  # noqa: ANN001
-    """(reset s, 1,000 env steps s, observations) with the world module's original ``mujoco``
-    while ``unwrap`` (the world module) is given."""
+def library_env():  # noqa: ANN201 (gymnasium Env)
+    """``safety_gymnasium.make`` whose first world is built with the library's compile."""
+    import safety_gymnasium
+
+    with library_compile():
+        env = safety_gymnasium.make(ENV_ID)
+        env.reset(seed=0)
+    return env
+
+
+def timed_episode(env, seed: int, library: bool) -> tuple[float, float, np.ndarray]:  # noqa: ANN001
+    """(reset s, 1,000 env steps s, observations); ``library``: the reset compiles with the
+    library's own ``mujoco``."""
     rng = np.random.default_rng(seed)
-    if unwrap is not None:
-        wrapped, unwrap.mujoco = unwrap.mujoco, unwrap.mujoco._mujoco
-    try:
+    with library_compile() if library else nullcontext():
         t0 = time.perf_counter()
         obs, _ = env.reset(seed=seed)
         t1 = time.perf_counter()
-    finally:
-        if unwrap is not None:
-            unwrap.mujoco = wrapped
     rows = [obs]
     for _ in range(EPISODE_STEPS):
         obs, *_ = env.step(rng.uniform(-1, 1, 2))
@@ -67,11 +73,11 @@ def main() -> None:
     a = p.parse_args()
     lean = make_env()
     lean.reset(seed=0)
-    full, world = library_env()
+    full = library_env()
     t = {"library": ([], []), "make_env": ([], [])}
     for s in range(1, a.episodes + 1):
-        r_full, e_full, o_full = timed_episode(full, s, world)
-        r_lean, e_lean, o_lean = timed_episode(lean, s, None)
+        r_full, e_full, o_full = timed_episode(full, s, True)
+        r_lean, e_lean, o_lean = timed_episode(lean, s, False)
         if not np.array_equal(o_full, o_lean):
             sys.exit(f"seed {s}: the observations differ")
         for k, (r, e) in (("library", (r_full, e_full)), ("make_env", (r_lean, e_lean))):
