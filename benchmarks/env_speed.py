@@ -1,6 +1,6 @@
 """Reset and episode time of SafetyPointGoal1-v0: the library's world against ``make_env``'s.
 
-``make_env`` compiles every world without Safety-Gymnasium's skybox (``envs.skip_skybox``).
+``make_env`` compiles every world without Safety-Gymnasium's skybox (``skybox.skip_skybox``).
 Both envs run side by side in one process, interleaved per seed, the same seeds and the same
 random actions; the observations are checked to be equal. Writes
 ``benchmarks/results/env_speed.json``.
@@ -14,8 +14,7 @@ import argparse
 import json
 import sys
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager, nullcontext
+from contextlib import nullcontext
 from pathlib import Path
 
 import numpy as np
@@ -25,20 +24,7 @@ sys.path.insert(0, str(ROOT))
 
 from samil_core.envs import ENV_ID, EPISODE_STEPS, make_env  # noqa: E402
 from samil_core.provenance import provenance  # noqa: E402
-
-
-@contextmanager
-def library_compile() -> Iterator[None]:
-    """While inside, Safety-Gymnasium's world module compiles with the library's own ``mujoco``
-    (skybox included), not ``make_env``'s."""
-    import safety_gymnasium.world as world
-
-    wrapped = world.mujoco
-    world.mujoco = getattr(wrapped, "_mujoco", wrapped)
-    try:
-        yield
-    finally:
-        world.mujoco = wrapped
+from samil_core.skybox import library_compile  # noqa: E402
 
 
 def library_env():  # noqa: ANN201 (gymnasium Env)

@@ -5,7 +5,8 @@ decision through a session, and print the paper's metrics.
     samil-client evaluate --episodes 2          # a hosted evaluate job, with its progress
     samil-client values [--add TEXT --polarity avoid]
 
-Only httpx, pydantic, numpy and safety-gymnasium are imported (not samil_core).
+Only httpx, pydantic, numpy and safety-gymnasium are imported, and for ``episodes`` the
+torch-free ``samil_core.skybox``: its worlds compile without the skybox, as the service's do.
 """
 
 from __future__ import annotations
@@ -124,7 +125,10 @@ def metrics(eps: list[dict[str, Any]]) -> dict[str, Any]:
 def cmd_episodes(client: SamilClient, args: argparse.Namespace) -> int:
     import safety_gymnasium
 
+    from samil_core.skybox import skip_skybox
+
     client.wait_ready(timeout=args.ready_timeout)
+    skip_skybox()  # a reset 1.3 s -> 0.03 s; physics unchanged
     env = safety_gymnasium.make(ENV_ID)
     bar = Bar(args.episodes * args.max_steps, f"{args.episodes} episodes", 30)
     eps = []

@@ -7,7 +7,7 @@ Usage (needs the optional extra: ``pip install -e ".[baselines]"``)::
 
 OmniSafe's defaults for the algorithm are kept (20,000 env steps per epoch, cost limit 25 for
 the Lagrangian and CPO), except: one torch thread, no TensorBoard/W&B, worlds compiled without
-their skybox (``samil_core.envs.skip_skybox``: a reset 1.3 s faster, physics unchanged), and a
+their skybox (``samil_core.skybox.skip_skybox``: a reset 1.3 s faster, physics unchanged), and a
 policy saved after every epoch (``torch_save/epoch-N.pt``), so that
 ``scripts/evaluate_omnisafe.py`` can evaluate the policy at any budget of the same run (300k and
 1e6 come from one run). OmniSafe's own
@@ -48,7 +48,7 @@ def main(argv: list[str] | None = None) -> None:
     import omnisafe
     import torch
 
-    from samil_core.envs import skip_skybox
+    from samil_core.skybox import skip_skybox
 
     args = parse_args(argv)
     skip_skybox()

@@ -16,6 +16,7 @@ from samil_core.envs import (
     run_episode,
 )
 from samil_core.goals import sensed_goal
+from samil_core.skybox import library_compile
 
 torch.set_num_threads(1)  # small tensors: more threads only contend on a shared machine
 
@@ -168,7 +169,6 @@ def test_episodes_are_unchanged_by_skipping_the_skybox():
     """The same seed and actions give the same observations, rewards and costs in the library's
     own world (skybox included) as in ``make_env``'s."""
     import safety_gymnasium
-    import safety_gymnasium.world as world_module
 
     def episode(env) -> tuple[np.ndarray, int]:  # noqa: ANN001 (gymnasium Env)
         obs, _ = env.reset(seed=11)
@@ -180,11 +180,7 @@ def test_episodes_are_unchanged_by_skipping_the_skybox():
         return np.concatenate(rows), env.unwrapped.task.world.model.ntex
 
     lean, lean_textures = episode(make_env())
-    wrapped = world_module.mujoco
-    world_module.mujoco = wrapped._mujoco  # the library's own compile, for one env
-    try:
+    with library_compile():  # the library's own compile, for one env
         full, full_textures = episode(safety_gymnasium.make("SafetyPointGoal1-v0"))
-    finally:
-        world_module.mujoco = wrapped
     assert (lean_textures, full_textures) == (1, 2)
     np.testing.assert_array_equal(lean, full)

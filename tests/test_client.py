@@ -25,6 +25,14 @@ def test_clients_import_only_httpx_and_pydantic():
         "assert not bad, bad"
     )
     subprocess.run([sys.executable, "-c", code], cwd=REPO, check=True)
+    # ``episodes`` imports the skybox module only: no torch, nothing else of samil_core
+    code = (
+        "import sys, samil_core.skybox;"
+        "bad = [m for m in sys.modules if m.split('.')[0] in ('app', 'torch')"
+        " or m.startswith('samil_core.') and m != 'samil_core.skybox'];"
+        "assert not bad, bad"
+    )
+    subprocess.run([sys.executable, "-c", code], cwd=REPO, check=True)
 
 
 @pytest.mark.postgresql_slow
