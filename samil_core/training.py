@@ -690,6 +690,7 @@ class Run:
                 "cpu_s": self.cpu_s,
                 "chunk": self.chunk,
                 "rng": self.rng,
+                "torch_rng": torch.get_rng_state(),  # eq. 1 noise: resumed, the same draws
                 "args": asdict(self.args),
             },
             buf,
@@ -748,6 +749,8 @@ def start_run(args: TrainArgs) -> Run:
         run.prior_opt.load_state_dict(st["prior_opt"])
         run.replay.load(st["replay"])
         run.env_steps, run.chunk, run.rng = st["env_steps"], st["chunk"], st["rng"]
+        if "torch_rng" in st:  # a state saved before 2026-12-22 has none: the run seed's stream
+            torch.set_rng_state(st["torch_rng"])
         run.start = time.time() - st["wall_s"]
         cpu = st.get("cpu_s")
         run.cpu_start = None if cpu is None else time.process_time() - cpu

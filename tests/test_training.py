@@ -318,6 +318,25 @@ def test_stages_explore_fit_world_model_and_goal_prior(tmp_path):
     assert torch.equal(resumed.agent.encoder.standardizer.mean, run.agent.encoder.standardizer.mean)
 
 
+def test_a_resumed_run_trains_exactly_as_the_uninterrupted_one(tmp_path):
+    """``state.pt`` holds torch's random stream too (eq. 1's noise), so the updates after a
+    resume are the ones the run would have made."""
+    from samil_core.training import explore, fit_world_model, start_run
+
+    args = tiny_args(tmp_path)
+    run = start_run(args)
+    explore(run, None)
+    fit_world_model(run, 5)  # the run's stream moves on from where a fresh process starts it
+    run.save_state()
+    fit_world_model(run, 5)
+    straight = run.agent.world_model.state_dict()
+    torch.manual_seed(123)  # whatever the process drew in between
+    resumed = start_run(args)
+    fit_world_model(resumed, 5)
+    for k, v in resumed.agent.world_model.state_dict().items():
+        assert torch.equal(v, straight[k]), k
+
+
 def test_a_resumed_run_forgets_the_log_rows_its_state_does_not_hold(tmp_path):
     """A run stopped after logging chunks 2-3 and "final" but with ``state.pt`` at chunk 1 redoes
     them when resumed: its log keeps chunk 1 only, so nothing is logged twice."""
