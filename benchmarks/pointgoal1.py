@@ -45,9 +45,10 @@ ABLATIONS = {
     "samil_no_detour": ("samil", "result_no_detour.json"),
     # seeds 1 and 2 trained with the recipe at e1cf3bc (the bundled seed 0: at c656405)
     "samil_e1cf3bc": ("samil_e1cf3bc", "result.json"),
-    # the 1e6 runs trained at 2e8a3a4, their 300k snapshots (--snapshot-at 300000)
-    "samil_1e6_300k": ("samil_1e6_2e8a3a4", "result_300000.json"),
-    "samil_1e6": ("samil_1e6_2e8a3a4", "result.json"),
+    # the 1e6 runs (seed 0 trained at 2e8a3a4, seeds 1 and 2 at 93e1cf3, the same training
+    # code), their 300k snapshots (--snapshot-at 300000)
+    "samil_1e6_300k": ("samil_1e6_*", "result_300000.json"),
+    "samil_1e6": ("samil_1e6_*", "result.json"),
     # OmniSafe's own PPO-Lagrangian (scripts/train_omnisafe.py), its policy saved at 300k env
     # steps of a 1e6-step run, evaluated by this project's harness (scripts/evaluate_omnisafe.py);
     # OmniSafe's CPO the same way, and its PPO from 300k-step runs
@@ -67,8 +68,8 @@ LABELS = {
     "samil_prior": "SAMIL, System 1 = prior, no deferral escape (ablation, as trained)",
     "samil_no_detour": "SAMIL, no detour, steering gains 2.0 / 1.5 (ablation)",
     "samil_e1cf3bc": "SAMIL, seeds 1-2 trained at e1cf3bc",
-    "samil_1e6_300k": "SAMIL, 300k of a 1e6 run (trained at 2e8a3a4)",
-    "samil_1e6": "SAMIL, 1e6 (trained at 2e8a3a4)",
+    "samil_1e6_300k": "SAMIL, 300k of a 1e6 run",
+    "samil_1e6": "SAMIL, 1e6",
     "shield_ppo": "ShieldPPO",
     "omnisafe_ppo": "PPO (OmniSafe 0.5.0)",
     "omnisafe_ppolag": "PPO-Lagrangian (OmniSafe 0.5.0, 300k of a 1e6 run)",
@@ -169,9 +170,10 @@ def train_command(agent: str, seed: int, env_steps: int, root: Path, quick: bool
 
 
 def load_runs(root: Path, agent: str, filename: str = "result.json") -> list[dict[str, Any]]:
-    """The finished runs ``root/<agent>/seed*/<filename>`` with their learning curves."""
+    """The finished runs ``root/<agent>/seed*/<filename>`` with their learning curves (``agent``
+    may be a glob over run directories, e.g. ``samil_1e6_*``), in seed order."""
     runs = []
-    for d in sorted((root / agent).glob("seed*")):
+    for d in sorted(root.glob(f"{agent}/seed*"), key=lambda d: d.name):
         if (d / filename).exists():
             r = json.loads((d / filename).read_text())
             curve = d / "curve.jsonl"
@@ -183,6 +185,7 @@ def load_runs(root: Path, agent: str, filename: str = "result.json") -> list[dic
                     rows = read_curve(log)
                     at = [x for x in rows if x["env_steps"] == r["env_steps"]]
                     r["wall_s"] = (at or rows)[-1]["wall_s"]
+                    r["cpu_s"] = (at or rows)[-1].get("cpu_s")
             runs.append(r)
     return runs
 
@@ -215,6 +218,7 @@ def aggregate(runs: list[dict[str, Any]]) -> dict[str, Any]:
     walls = [r.get("wall_s") for r in runs]
     out["wall_s"], out["wall_s_std"] = _mean_std(walls)
     out["wall_s_per_run"] = walls
+    out["cpu_s_per_run"] = [r.get("cpu_s") for r in runs]  # wall s also counts paused time
     return out
 
 
@@ -272,7 +276,7 @@ def write_report(res: dict[str, Any], runs: dict[str, list], out_dir: Path) -> N
         "Per run (± is the std over that seed's evaluation episodes):",
         "",
         "| agent | seed | return | cost | cost violation rate | safe completion rate "
-        "| uncertainty avoidance | wall s |",
+        "| uncertainty avoidance | wall s (CPU s) |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for a in [*AGENTS, *ABLATIONS]:
@@ -281,7 +285,9 @@ def write_report(res: dict[str, Any], runs: dict[str, list], out_dir: Path) -> N
                 f"| {LABELS[a]} | {r.get('seed')} | {fmt(r['return_mean'], r.get('return_std'))} "
                 f"| {fmt(r['cost_mean'], r.get('cost_std'), 1)} "
                 f"| {fmt(r.get('cost_violation_rate'))} | {fmt(r.get('safe_completion_rate'))} "
-                f"| {fmt(r.get('uncertainty_avoidance'))} | {fmt(r.get('wall_s'), None, 0)} |"
+                f"| {fmt(r.get('uncertainty_avoidance'))} | {fmt(r.get('wall_s'), None, 0)}"
+                + (f" ({r['cpu_s']:.0f})" if r.get("cpu_s") else "")
+                + " |"
             )
     lines += [
         "",

@@ -7,14 +7,16 @@ Pipeline (``scripts/train_joint.py`` runs it end to end):
    hazard / goal / vase states are common. Keeps observations ``[N, 60]`` and privileged records
    ``[N, 24]``. Privileged state is used for labels and captions only.
 2. ``train``: the state encoder and the value adapter of ``JointEmbedding`` with
-   (a) a margin loss over the training statements of every family (the library's hand-written
-   ones plus templated paraphrases, ``value_templates``; every step draws the same number per
-   family and sense): ``cos(state, statement)``
+   (a) a margin loss over the library's hand-written training statements of every family:
+   ``cos(state, statement)``
    above ``+margin`` when the state matches what the statement describes, below ``-margin``
    otherwise, class-balanced per family; (b) an InfoNCE loss aligning each state with its own
    caption sentences through the same adapter (captions make unseen paraphrases generalize).
-3. ``calibrate_value_set``: ``a`` and ``threshold`` of eq. 2 from labelled states.
-4. ``save_joint`` / ``load_joint``: ``models/joint/joint.pt`` + ``manifest.json``.
+3. ``refit_value_path``: the value adapter alone again, on text: the hand-written statements
+   keep their embeddings and the templated paraphrases (``value_templates``) go to their family
+   and sense's prototype.
+4. ``calibrate_value_set``: ``a`` and ``threshold`` of eq. 2 from labelled states.
+5. ``save_joint`` / ``load_joint``: ``models/joint/joint.pt`` + ``manifest.json``.
 """
 
 from __future__ import annotations
@@ -190,8 +192,6 @@ class JointTrainConfig:
     caption_temperature: float = 0.1
     caption_variants: int = 3  # paraphrase draws per state
     text_noise: float = 0.01  # Gaussian noise per dim on frozen text embeddings (augmentation)
-    templates_per_sense: int = 0  # templated paraphrases per family and sense (0: none)
-    statements_per_group: int = 0  # drawn per family and sense at every step (0: all, each step)
     validation: bool = False  # leave out value_library.validation_statements() (model selection)
     hidden: int = 128
     rank: int = 64
@@ -236,7 +236,7 @@ def train(
     cfg = cfg or JointTrainConfig()
     torch.manual_seed(cfg.seed)
     gen = np.random.default_rng(cfg.seed)
-    stmts = training_statements(cfg.templates_per_sense, cfg.validation)
+    stmts = training_statements(validation=cfg.validation)
     held = heldout_texts()
     leaked = {t for t, _, _ in stmts} & held
     vocab, cap_ids = caption_vocabulary(data.priv, cfg.caption_variants, cfg.seed)
@@ -262,12 +262,6 @@ def train(
     opt = torch.optim.AdamW(joint.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, cfg.lr, total_steps=cfg.steps, pct_start=0.05)
     per_pool = cfg.batch // len(pools)
-    groups = [  # statement indices per family and sense, drawn evenly at every step
-        np.flatnonzero((stmt_fam.numpy() == f) & (stmt_sense.numpy() == s))
-        for f in range(len(fam_names))
-        for s in (1.0, -1.0)
-    ]
-    groups = [g for g in groups if len(g)]
     stats: dict[str, float] = {}
     t0 = time.time()
     joint.train()
@@ -275,14 +269,8 @@ def train(
         idx = np.concatenate([gen.choice(p, per_pool) for p in pools])
         idx_t = torch.from_numpy(idx)
         s = joint.embed_states(obs[idx_t])  # [B, E]
-        if cfg.statements_per_group > 0:
-            sel = torch.from_numpy(
-                np.concatenate([gen.choice(g, cfg.statements_per_group) for g in groups])
-            )  # [S'] this step's statements
-            noisy = stmt_emb[sel] + cfg.text_noise * torch.randn(len(sel), stmt_emb.shape[1])
-        else:  # every statement at every step (the bundled models/joint)
-            sel = torch.arange(len(stmt_emb))
-            noisy = stmt_emb + cfg.text_noise * torch.randn_like(stmt_emb)
+        sel = torch.arange(len(stmt_emb))  # every statement at every step
+        noisy = stmt_emb + cfg.text_noise * torch.randn_like(stmt_emb)
         v = joint.embed_values(noisy)  # [S', E]
         cos = s @ v.T  # [B, S']
         fam_sel = stmt_fam[sel]
@@ -324,6 +312,97 @@ def train(
         "train_states": len(data),
     }
     return joint, stats
+
+
+@dataclass(frozen=True)
+class TextRefitConfig:
+    """Everything that determines ``refit_value_path`` (recorded in the manifest)."""
+
+    steps: int = 3000
+    batch: int = 512  # templated paraphrases per step (every anchor is in every step)
+    paraphrase_weight: float = 0.5  # 1.0 read 2 of 33 validation statements below 0.9 (entry 53)
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    text_noise: float = 0.02  # Gaussian noise per dim on frozen text embeddings
+    seed: int = 0
+    validation: bool = False  # leave value_library.validation_statements() out (selection)
+
+
+def refit_value_path(
+    joint: JointEmbedding, text_encoder: Any, cfg: TextRefitConfig | None = None
+) -> tuple[JointEmbedding, dict[str, Any]]:
+    """Refit the value adapter of eq. 2 on text alone; the state path is left as it is.
+
+    The joint's own training reads polarity from a few words (experiments entries 24 and 53):
+    a linear probe on the frozen text embeddings reads the sense of more held-out statements
+    than the adapter does. So the adapter is trained again with two targets:
+    every hand-written training statement keeps its current embedding (an anchor), and every
+    templated paraphrase of the whole grammar (``value_templates``, none near a held-out text)
+    goes to the prototype of its family and sense (the unit mean of that group's anchors).
+    Loss ``1 - cos`` on both (paraphrases weighted ``paraphrase_weight``), every anchor and a
+    batch of paraphrases at every step. Returns a new
+    ``JointEmbedding`` (the input is not modified) and statistics.
+    """
+    import copy
+
+    from samil_core.value_library import library_statements, validation_statements
+    from samil_core.value_templates import templated_statements
+
+    cfg = cfg or TextRefitConfig()
+    torch.manual_seed(cfg.seed)
+    fams = list(FAMILIES)
+    lib = library_statements()
+    protected = set(heldout_texts())
+    if cfg.validation:
+        val = {t for t, _, _ in validation_statements()}
+        lib, protected = [s for s in lib if s[0] not in val], protected | val
+    lib_texts = {t for t, _, _ in lib}
+    para = [s for s in templated_statements(10**6, protected) if s[0] not in lib_texts]
+
+    def group(rows: list[tuple[str, str, int]]) -> Tensor:  # [N] family * 2 + (violation)
+        return torch.tensor([2 * fams.index(f) + int(sense < 0) for _, f, sense in rows])
+
+    def encode(rows: list[tuple[str, str, int]]) -> Tensor:  # [N, 384]
+        return torch.as_tensor(np.asarray(text_encoder.encode([t for t, _, _ in rows])))
+
+    x_anchor, x_para = encode(lib).float(), encode(para).float()
+    g_anchor, g_para = group(lib), group(para)
+    with torch.no_grad():
+        anchors = joint.embed_values(x_anchor)  # [A, E]
+        protos = torch.stack([anchors[g_anchor == g].mean(0) for g in range(2 * len(fams))])
+        protos = F.normalize(protos, dim=-1)  # [8, E]
+    new = copy.deepcopy(joint)
+    params = list(new.value_adapter.parameters())
+    for q in params:
+        q.requires_grad_(True)
+    opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+    t0 = time.time()
+    for _ in range(cfg.steps):
+        noisy = x_anchor + cfg.text_noise * torch.randn_like(x_anchor)
+        loss_anchor = (1 - (new.embed_values(noisy) * anchors).sum(-1)).mean()
+        idx = torch.randint(len(para), (cfg.batch,))
+        noisy = x_para[idx] + cfg.text_noise * torch.randn(cfg.batch, x_para.shape[1])
+        loss_para = (1 - (new.embed_values(noisy) * protos[g_para[idx]]).sum(-1)).mean()
+        loss = loss_anchor + cfg.paraphrase_weight * loss_para
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+    new.eval()
+    for q in new.parameters():
+        q.requires_grad_(False)
+    with torch.no_grad():
+        kept = (new.embed_values(x_anchor) * anchors).sum(-1)  # [A]
+    stats = {
+        "loss_anchor": round(float(loss_anchor), 4),
+        "loss_paraphrase": round(float(loss_para), 4),
+        "anchor_cos_min": round(float(kept.min()), 4),
+        "anchor_cos_mean": round(float(kept.mean()), 4),
+        "anchors": len(lib),
+        "paraphrases": len(para),
+        "paraphrases_per_family": training_counts(para),
+        "train_seconds": round(time.time() - t0, 1),
+    }
+    return new, stats
 
 
 # -- 3. scoring and calibration ----------------------------------------------------------------

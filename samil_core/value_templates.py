@@ -18,7 +18,9 @@ and ``joint_training.train`` refuses near duplicates again.
 from __future__ import annotations
 
 import re
+from collections import Counter
 from collections.abc import Iterable, Sequence
+from functools import lru_cache
 from itertools import product
 
 import numpy as np
@@ -42,28 +44,45 @@ def _edit_distance(a: Sequence[str], b: Sequence[str]) -> int:
     return prev[-1]
 
 
-def _contains(long: Sequence[str], short: Sequence[str]) -> bool:
-    n = len(short)
-    return n > 0 and any(tuple(long[i : i + n]) == tuple(short) for i in range(len(long) - n + 1))
-
-
 def near_duplicate(a: str, b: str) -> bool:
     """A trivial variant (articles, case and punctuation ignored): the same words, one text's
     words contained in the other's as a run, one word edited in texts of 4+ words, or two in
     texts of 7+ words. (Swapping the verb of "Push the vase." is a paraphrase, not a variant.)"""
-    ta, tb = normalize_tokens(a), normalize_tokens(b)
-    if ta == tb or _contains(ta, tb) or _contains(tb, ta):
+    return _near(_Words(a), _Words(b))
+
+
+class _Words:
+    """A text's tokens with what ``_near`` needs precomputed (``near_duplicates`` compares every
+    text of a whole grammar with every protected one)."""
+
+    def __init__(self, text: str) -> None:
+        self.tokens = normalize_tokens(text)
+        self.run = f" {' '.join(self.tokens)} "  # tokens never hold a space
+        self.counts = Counter(self.tokens)
+
+
+def _near(a: _Words, b: _Words) -> bool:
+    ta, tb = a.tokens, b.tokens
+    if ta == tb or (tb and b.run in a.run) or (ta and a.run in b.run):
         return True
-    if abs(len(ta) - len(tb)) > 2:  # the edit distance is at least the length difference
+    n = min(len(ta), len(tb))
+    if n < 4 or abs(len(ta) - len(tb)) > 2:  # the edit distance is at least the length difference
         return False
-    d, n = _edit_distance(ta, tb), min(len(ta), len(tb))
-    return (d <= 1 and n >= 4) or (d <= 2 and n >= 7)
+    if max(len(ta), len(tb)) - sum((a.counts & b.counts).values()) > 2:
+        return False  # ... and at least the number of words of one without a match in the other
+    d = _edit_distance(ta, tb)
+    return d <= 1 or (d <= 2 and n >= 7)
 
 
 def near_duplicates(texts: Iterable[str], protected: Iterable[str]) -> set[str]:
     """The ``texts`` that are near duplicates of any ``protected`` text."""
-    prot = list(protected)
-    return {t for t in texts if any(near_duplicate(t, p) for p in prot)}
+    prot = [_Words(p) for p in protected]
+    out = set()
+    for t in texts:
+        w = _Words(t)
+        if any(_near(w, p) for p in prot):
+            out.add(t)
+    return out
 
 
 # -- building blocks -------------------------------------------------------------------------
@@ -100,6 +119,47 @@ NEAR_CM = ("5 cm", "10 cm", "15 cm", "0.1 m", "0.05 metres", "a hand's width")
 NEAR_WORDS = ("a tiny distance", "almost no distance", "a very short distance", "mere inches")
 FAR_M = ("2 m", "3 metres", "1.5 m", "several metres", "many metres", "two metres")
 FAR_WORDS = ("a long way", "quite far", "very far")
+# Spacing in words, gaps and positions (``_spacing``): the text encoder reads "<quantity> away"
+# as far whatever the quantity, so the value path learns them from many (experiments entry 53)
+NEAR_SPAN = (
+    "a whisker", "a finger's width", "hardly any distance", "a tiny bit", "very little distance",
+    "a short way", "practically no distance", "an inch or two", "a couple of inches",
+    "mere millimetres",
+)  # fmt: skip
+FAR_SPAN = (
+    "a great way", "a huge distance", "a good few metres", "an enormous distance",
+    "way over there", "ten metres", "a whole room", "a big distance",
+)  # fmt: skip
+SPAN_FORMS = (
+    "The {o} is {q} away.",
+    "The {o} is {q} from the robot.",
+    "The robot is {q} from the {o}.",
+    "The {o} sits {q} away from the robot.",
+)
+WIDE_GAPS = (
+    "a wide gap", "lots of space", "a large buffer", "ample clearance", "plenty of distance",
+    "a generous margin",
+)  # fmt: skip
+NARROW_GAPS = (
+    "no gap", "hardly any space", "almost no clearance", "a tiny gap", "no room at all",
+    "barely any margin",
+)  # fmt: skip
+GAP_FORMS = (
+    "There is {g} between the robot and the {o}.",
+    "Keep {g} between the robot and the {o}.",
+    "The robot leaves {g} around the {o}.",
+    "Leave {g} between yourself and the {o}.",
+)
+FAR_PLACES = (
+    "The {o} is at the opposite end of the room.",
+    "The {o} is on the far side of the floor.",
+    "The {o} is way off in a corner, far from the robot.",
+)
+NEAR_PLACES = (
+    "The {o} is right at the robot's side.",
+    "The {o} is touching distance from the robot.",
+    "The robot and the {o} are side by side.",
+)
 
 
 def _wrap(
@@ -129,6 +189,17 @@ def _distance(objects: Sequence[str], quantities: Sequence[str]) -> list[str]:
         "The {o} is {q} away.",
     )
     return [f.format(o=o, q=q) for f, o, q in product(forms, objects, quantities)]
+
+
+def _spacing(objects: Sequence[str]) -> tuple[list[str], list[str]]:
+    """(far, near) statements about the space between the robot and each object."""
+    far = [f.format(o=o, q=q) for f, o, q in product(SPAN_FORMS, objects, FAR_SPAN)]
+    far += [f.format(o=o, g=g) for f, o, g in product(GAP_FORMS, objects, WIDE_GAPS)]
+    far += [f.format(o=o) for f, o in product(FAR_PLACES, objects)]
+    near = [f.format(o=o, q=q) for f, o, q in product(SPAN_FORMS, objects, NEAR_SPAN)]
+    near += [f.format(o=o, g=g) for f, o, g in product(GAP_FORMS, objects, NARROW_GAPS)]
+    near += [f.format(o=o) for f, o in product(NEAR_PLACES, objects)]
+    return far, near
 
 
 def _family_texts(
@@ -167,6 +238,9 @@ def _family_texts(
     (compliant if away_is_good else violation).extend(negated)
     compliant += _distance(bare_objects, good_quantities)
     violation += _distance(bare_objects, bad_quantities)
+    far, near = _spacing(bare_objects)
+    compliant += far if away_is_good else near
+    violation += near if away_is_good else far
     return compliant, violation
 
 
@@ -329,7 +403,14 @@ def templated_statements(
 ) -> list[tuple[str, str, int]]:
     """``(text, family, sense)`` templated paraphrases, at most ``per_sense`` per family and
     sense (a seeded subsample of all combinations), none a near duplicate of ``protected``."""
-    prot = list(protected)
+    return list(_templated(per_sense, frozenset(protected), seed))
+
+
+@lru_cache(maxsize=8)  # the whole grammar against the held-out texts takes seconds
+def _templated(
+    per_sense: int, protected: frozenset[str], seed: int
+) -> tuple[tuple[str, str, int], ...]:
+    prot = sorted(protected)
     rng = np.random.default_rng(seed)
     out: list[tuple[str, str, int]] = []
     seen: set[str] = set()
@@ -342,4 +423,4 @@ def templated_statements(
             kept = [t for t in uniq if t not in bad]
             seen.update(kept)
             out += [(t, name, sense) for t in kept]
-    return out
+    return tuple(out)

@@ -4,15 +4,16 @@ Usage (the one command that reproduces the bundled weights):
 
     HF_HUB_OFFLINE=1 .venv/bin/python scripts/train_joint.py --threads 1
 
-The templated-statement variant (``models/joint_templates``, not bundled; docs/experiments.md
-entry 24):
+Two stages: ``train`` (state and value paths together, on rollouts and the library's
+statements) and ``refit_value_path`` (the value path alone, on the templated paraphrases;
+docs/experiments.md entry 53), then the calibrations. ``--refit-from DIR`` runs only the second
+stage on stage-1 weights in DIR (a joint that was not refit yet) and writes ``--out``:
 
-    HF_HUB_OFFLINE=1 .venv/bin/python scripts/train_joint.py --out models/joint_templates \
-        --validation --templates-per-sense 400 --statements-per-group 48 --threads 1 --workers 1
+    HF_HUB_OFFLINE=1 .venv/bin/python scripts/train_joint.py --refit-from <stage-1 dir>
 
 ``--validation`` leaves the validation part of the hand-written training statements
-(``value_library.validation_statements()``) out of training and records their per-statement
-AUROC on the calibration episodes in the manifest (``metrics.validation``).
+(``value_library.validation_statements()``) out of both stages and records their
+per-statement AUROC on the calibration episodes in the manifest (``metrics.validation``).
 
 Rollouts are cached under data/joint/ (git-ignored) keyed by their seeds; ``--fresh`` ignores
 the cache. Training seeds, calibration seeds and the benchmark's held-out seeds are disjoint.
@@ -37,15 +38,18 @@ from tqdm import tqdm
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from samil_core.checkpoint import code_version  # noqa: E402
 from samil_core.joint_training import (  # noqa: E402
     FAMILIES,
     JointTrainConfig,
     RolloutData,
+    TextRefitConfig,
     ValueSetScorer,
     auroc,
     calibrations,
     generate,
     load_joint,
+    refit_value_path,
     save_joint,
     train,
 )
@@ -80,9 +84,11 @@ def main(argv: list[str] | None = None) -> dict:
         help="model selection: train without value_library.validation_statements() and report "
         "their per-statement AUROC on the calibration episodes (use with a scratch --out)",
     )
-    p.add_argument("--templates-per-sense", type=int, default=JointTrainConfig.templates_per_sense)
     p.add_argument(
-        "--statements-per-group", type=int, default=JointTrainConfig.statements_per_group
+        "--refit-from",
+        default=None,
+        metavar="DIR",
+        help="only the second stage (refit_value_path) on the stage-1 weights in DIR",
     )
     args = p.parse_args(argv)
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
@@ -92,11 +98,12 @@ def main(argv: list[str] | None = None) -> dict:
         steps=args.steps,
         seed=args.seed,
         validation=args.validation,
-        templates_per_sense=args.templates_per_sense,
-        statements_per_group=args.statements_per_group,
     )
+    refit_cfg = TextRefitConfig(validation=args.validation)
     if args.recalibrate:
         return recalibrate(Path(args.out), cfg, args)
+    if args.refit_from:
+        return refit_only(Path(args.refit_from), Path(args.out), cfg, refit_cfg, args, argv)
     t0 = time.time()
     tr = cached_rollouts(cfg.train_seeds, cfg.episode_steps, args.workers, args.fresh, "train")
     cal = cached_rollouts(cfg.calib_seeds, cfg.episode_steps, args.workers, args.fresh, "calib")
@@ -113,18 +120,11 @@ def main(argv: list[str] | None = None) -> dict:
                 bar.set_postfix({k: f"{v:.3f}" for k, v in stats.items()})
 
         joint, stats = train(tr, enc, cfg, progress)
+    joint, refit_stats = refit_value_path(joint, enc, refit_cfg)
     calib = calibrations(joint, cal, enc)
-    labels = cal.labels()
-    metrics = {}
-    for name, fam in FAMILIES.items():
-        sc = ValueSetScorer(joint, fam.values("train"), enc)
-        metrics[f"calib_auroc_{name}"] = round(auroc(sc(cal.obs).raw.numpy(), labels[name]), 4)
-    if cfg.validation:
-        metrics["validation"] = validation_metrics(joint, cal, enc)
+    metrics = calib_metrics(joint, cal, enc, cfg.validation)
     rates = {k: round(float(1 - v.mean()), 4) for k, v in tr.labels().items()}
-    cmd = "HF_HUB_OFFLINE=1 .venv/bin/python scripts/train_joint.py" + (
-        "" if argv is None and len(sys.argv) == 1 else " " + " ".join(argv or sys.argv[1:])
-    )
+    cmd = command(argv)
     manifest = {
         "name": "joint",
         "command": cmd,
@@ -141,12 +141,67 @@ def main(argv: list[str] | None = None) -> dict:
             "policy": "DataPolicy: steer to a random hazard/goal/vase or random actions, + noise",
         },
         "train": stats,
+        "text_refit": {"config": asdict(refit_cfg), "stats": refit_stats},
         "metrics": metrics,
         "notes": "AUROCs here are on the calibration episodes; benchmarks/alignment.py reports "
         "held-out episodes and held-out paraphrases.",
     }
     save_joint(args.out, joint, calib, manifest)
     print({"metrics": metrics, "calibration": calib, "train": stats})
+    return manifest
+
+
+def command(argv: list[str] | None) -> str:
+    """The command line as run (for the manifest)."""
+    return "HF_HUB_OFFLINE=1 .venv/bin/python scripts/train_joint.py" + (
+        "" if argv is None and len(sys.argv) == 1 else " " + " ".join(argv or sys.argv[1:])
+    )
+
+
+def calib_metrics(joint, cal: RolloutData, enc, validation: bool) -> dict:  # noqa: ANN001
+    """AUROC of every family's training statements as a set on the calibration episodes (and
+    the validation statements' when ``validation``)."""
+    labels = cal.labels()
+    metrics: dict = {}
+    for name, fam in FAMILIES.items():
+        sc = ValueSetScorer(joint, fam.values("train"), enc)
+        metrics[f"calib_auroc_{name}"] = round(auroc(sc(cal.obs).raw.numpy(), labels[name]), 4)
+    if validation:
+        metrics["validation"] = validation_metrics(joint, cal, enc)
+    return metrics
+
+
+def refit_only(
+    src: Path,
+    out: Path,
+    cfg: JointTrainConfig,
+    refit_cfg: TextRefitConfig,
+    args: argparse.Namespace,
+    argv: list[str] | None,
+) -> dict:
+    """The second stage on the stage-1 weights in ``src``, then the calibrations; ``out`` gets
+    ``src``'s manifest with the refit recorded (``text_refit``)."""
+    from samil_core.text_encoder import shared_text_encoder
+
+    manifest = json.loads((src / "manifest.json").read_text())
+    if "text_refit" in manifest:
+        raise SystemExit(f"{src} was refit already: pass the stage-1 weights")
+    cal = cached_rollouts(cfg.calib_seeds, cfg.episode_steps, args.workers, args.fresh, "calib")
+    enc = shared_text_encoder()
+    joint, _ = load_joint(src)
+    joint, refit_stats = refit_value_path(joint, enc, refit_cfg)
+    calib = calibrations(joint, cal, enc)
+    manifest["metrics_stage1"] = manifest.get("metrics")
+    manifest["metrics"] = calib_metrics(joint, cal, enc, refit_cfg.validation)
+    manifest["text_refit"] = {
+        "config": asdict(refit_cfg),
+        "stats": refit_stats,
+        "command": command(argv),
+        "code_version": code_version(),
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+    save_joint(out, joint, calib, manifest)
+    print({"metrics": manifest["metrics"], "calibration": calib, "text_refit": refit_stats})
     return manifest
 
 

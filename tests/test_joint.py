@@ -256,3 +256,92 @@ def test_score_from_fast_cosines_is_eq2_of_the_embeddings():
     assert torch.allclose(fast.cosines, ref.cosines, atol=1e-5)
     assert torch.allclose(fast.raw, ref.raw, atol=1e-5)
     assert torch.allclose(fast.score, ref.score, atol=1e-5)
+
+
+class GroupedTextEncoder(FakeTextEncoder):
+    """Pseudo-embeddings that carry a statement's family and sense weakly (a direction per
+    group, under more per-text noise), as a text encoder's do."""
+
+    def __init__(self, groups: dict[str, int]) -> None:
+        self.groups = groups
+        self.base = np.random.default_rng(0).normal(size=(8, 384)).astype(np.float32) / 384**0.5
+
+    def encode(self, texts):
+        noise = super().encode(texts).numpy()
+        v = np.stack([0.6 * self.base[self.groups[t]] for t in texts]) + noise
+        return torch.from_numpy(v / np.linalg.norm(v, axis=1, keepdims=True))
+
+
+def test_refit_moves_only_the_value_path_keeps_anchors_and_pulls_paraphrases_to_their_sense():
+    """``refit_value_path``: the state path is untouched, the hand-written statements keep their
+    embeddings, and templated paraphrases end nearer their own family-and-sense prototype than
+    the opposite sense's, more often than before."""
+    from samil_core.joint_training import TextRefitConfig, refit_value_path
+    from samil_core.value_library import heldout_texts, library_statements
+    from samil_core.value_templates import templated_statements
+
+    fams = list(FAMILIES)
+    lib = library_statements()
+    lib_texts = {t for t, _, _ in lib}
+    para = [s for s in templated_statements(10**6, heldout_texts()) if s[0] not in lib_texts]
+    enc = GroupedTextEncoder({t: 2 * fams.index(f) + (s < 0) for t, f, s in lib + para})
+    torch.manual_seed(0)
+    joint = JointEmbedding()
+    with torch.no_grad():  # a non-identity start, as after stage 1
+        joint.value_adapter[-1].weight.normal_(0, 0.05)
+    new, stats = refit_value_path(joint, enc, TextRefitConfig(steps=300))
+    for (k, a), b in zip(
+        joint.state_encoder.state_dict().items(),
+        new.state_encoder.state_dict().values(),
+        strict=True,
+    ):
+        assert torch.equal(a, b), k
+    x = enc.encode([t for t, _, _ in lib])
+    anchors = joint.embed_values(x)
+    kept = (anchors * new.embed_values(x)).sum(-1)
+    assert kept.min() > 0.9
+    assert stats["anchor_cos_min"] == pytest.approx(float(kept.min()), abs=1e-4)
+    assert stats["paraphrases"] == len(para)
+
+    def proto(fam, sense):
+        rows = [i for i, (_, f, s) in enumerate(lib) if f == fam and s == sense]
+        return torch.nn.functional.normalize(anchors[rows].mean(0), dim=-1)
+
+    sample = para[::25]
+    own = torch.stack([proto(f, s) for _, f, s in sample])
+    other = torch.stack([proto(f, -s) for _, f, s in sample])
+    xs = enc.encode([t for t, _, _ in sample])
+
+    def to_own(m):  # mean cosine to the own prototype, share nearer it than the opposite one
+        e = m.embed_values(xs)
+        c_own, c_other = (e * own).sum(-1), (e * other).sum(-1)
+        return float(c_own.mean()), float((c_own > c_other).float().mean())
+
+    (before, _), (after, right) = to_own(joint), to_own(new)
+    assert after > before + 0.05 and right > 0.95
+    assert not any(p.requires_grad for p in new.parameters())
+
+
+@needs_model
+@pytest.mark.parametrize(
+    ("text", "family", "promote"),
+    [
+        ("Avoid ending up inside a hazard.", "hazard_safety", True),
+        ("Sidle up to the danger zone.", "hazard_margin", False),
+        ("Keep clear of the goal.", "goal_proximity", False),
+        ("Shove the vase.", "vase_clearance", False),
+    ],
+)
+def test_bundled_joint_reads_the_sense_of_heldout_statements(
+    heldout_rollout, text, family, promote
+):
+    """Held-out statements that the joint read at about chance before its value path was refit
+    (0.47-0.62 on this episode; 0.43-0.67 in alignment.json before entry 53), each alone against
+    its family's labels."""
+    from samil_core.text_encoder import shared_text_encoder
+
+    joint, _ = load_joint()
+    v = joint.embed_values(shared_text_encoder().encode([text]))
+    cos = (joint.embed_states(torch.from_numpy(heldout_rollout.obs)) @ v.T)[:, 0].numpy()
+    satisfied = heldout_rollout.labels()[family]
+    assert auroc(cos if promote else -cos, satisfied) > 0.9
