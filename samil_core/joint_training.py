@@ -345,19 +345,15 @@ def refit_value_path(
     """
     import copy
 
-    from samil_core.value_library import library_statements, validation_statements
-    from samil_core.value_templates import templated_statements
+    from samil_core.value_library import library_statements
 
     cfg = cfg or TextRefitConfig()
     torch.manual_seed(cfg.seed)
     fams = list(FAMILIES)
-    lib = library_statements()
-    protected = set(heldout_texts())
-    if cfg.validation:
-        val = {t for t, _, _ in validation_statements()}
-        lib, protected = [s for s in lib if s[0] not in val], protected | val
-    lib_texts = {t for t, _, _ in lib}
-    para = [s for s in templated_statements(10**6, protected) if s[0] not in lib_texts]
+    hand_written = {t for t, _, _ in library_statements()}
+    stmts = training_statements(10**6, cfg.validation)  # the library's, then the whole grammar
+    lib = [s for s in stmts if s[0] in hand_written]
+    para = [s for s in stmts if s[0] not in hand_written]
 
     def group(rows: list[tuple[str, str, int]]) -> Tensor:  # [N] family * 2 + (violation)
         return torch.tensor([2 * fams.index(f) + int(sense < 0) for _, f, sense in rows])
