@@ -49,6 +49,9 @@ ABLATIONS = {
     # code), their 300k snapshots (--snapshot-at 300000)
     "samil_1e6_300k": ("samil_1e6_*", "result_300000.json"),
     "samil_1e6": ("samil_1e6_*", "result.json"),
+    # the same three 1e6 checkpoints given the refit value path of models/joint after training
+    # (scripts/swap_joint.py; seed 2, the best by the tuning seeds, is models/samil)
+    "samil_1e6_refit_joint": ("samil_refit_joint_1e6", "result.json"),
     # OmniSafe's own PPO-Lagrangian (scripts/train_omnisafe.py), its policy saved at 300k env
     # steps of a 1e6-step run, evaluated by this project's harness (scripts/evaluate_omnisafe.py);
     # OmniSafe's CPO the same way, and its PPO from 300k-step runs
@@ -63,13 +66,14 @@ ABLATIONS = {
 # the run saved. They join the learning-curve plot and the env-steps-to-reach table.
 CURVE_ROWS = ["samil_e1cf3bc", "samil_1e6_300k", "omnisafe_ppo", "omnisafe_ppolag", "omnisafe_cpo"]
 LABELS = {
-    "samil": "SAMIL",
+    "samil": "SAMIL, seed 0 trained at c656405",
     "samil_cem": "SAMIL, CEM at every decision (ablation)",
     "samil_prior": "SAMIL, System 1 = prior, no deferral escape (ablation, as trained)",
     "samil_no_detour": "SAMIL, no detour, steering gains 2.0 / 1.5 (ablation)",
     "samil_e1cf3bc": "SAMIL, seeds 1-2 trained at e1cf3bc",
     "samil_1e6_300k": "SAMIL, 300k of a 1e6 run",
     "samil_1e6": "SAMIL, 1e6",
+    "samil_1e6_refit_joint": "SAMIL, 1e6, value path refit (bundled: seed 2)",
     "shield_ppo": "ShieldPPO",
     "omnisafe_ppo": "PPO (OmniSafe 0.5.0)",
     "omnisafe_ppolag": "PPO-Lagrangian (OmniSafe 0.5.0, 300k of a 1e6 run)",
@@ -84,6 +88,7 @@ SHORT_LABELS = {
     "samil_e1cf3bc": "SAMIL seeds 1-2",
     "samil_1e6_300k": "SAMIL 1e6 run",
     "samil_1e6": "SAMIL 1e6",
+    "samil_1e6_refit_joint": "SAMIL 1e6 refit",
     "omnisafe_ppo": "OmniSafe PPO",
     "omnisafe_ppolag": "OmniSafe PPO-Lag",
     "omnisafe_ppolag_1e6": "OmniSafe PPO-Lag 1e6",

@@ -531,9 +531,9 @@ def save_joint(
     state = {k: v.detach().clone() for k, v in joint.state_dict().items()}
     torch.save({"arch": arch, "state_dict": state, "calibration": calibration}, buf)
     atomic_write_bytes(path / JOINT_WEIGHTS, buf.getvalue())
-    manifest = {"code_version": code_version(), "arch": arch, "calibration": calibration} | dict(
-        manifest
-    )
+    # the weights' own arch and calibration win over a copy in ``manifest`` (one read from disk)
+    manifest = {"code_version": code_version()} | dict(manifest)
+    manifest |= {"arch": arch, "calibration": calibration}
     text = json.dumps(manifest, indent=2, sort_keys=True, default=_jsonable) + "\n"
     atomic_write_bytes(path / JOINT_MANIFEST, text.encode())
     return path

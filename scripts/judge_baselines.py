@@ -1,6 +1,9 @@
 """Uncertainty avoidance of the baselines, judged with a SAMIL world model.
 
-Usage: python scripts/judge_baselines.py [--judge models/samil] [--root benchmarks/results/runs]
+Usage: python scripts/judge_baselines.py [--judge CHECKPOINT] [--root benchmarks/results/runs]
+
+The judge is one fixed checkpoint for every baseline (default: SAMIL seed 0 at 300k env steps,
+trained at c656405, the bundled model until session 25), so that judged runs stay comparable.
 
 For every ``<root>/<algo>/seed<S>/`` with ``policy.pt`` and ``result.json``, re-runs the same
 20 deterministic evaluation episodes with ``evaluate(policy, judge=agent)``: every 4th decision,
@@ -24,10 +27,12 @@ from samil_core.agent import SamilAgent
 from samil_core.baselines import ALGOS, load
 from samil_core.evaluation import eval_seeds, evaluate
 
+JUDGE = "benchmarks/results/runs/samil/seed0/checkpoint"
+
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    p.add_argument("--judge", default="models/samil")
+    p.add_argument("--judge", default=JUDGE)
     p.add_argument("--root", default="benchmarks/results/runs")
     p.add_argument("--force", action="store_true", help="judge runs that were judged already")
     a = p.parse_args()

@@ -150,3 +150,53 @@ def test_committed_checkpoint_is_format_2_with_every_model_key():
     assert set(manifest.model_config) == set(ModelConfig().to_dict())
     assert agent.cfg == ModelConfig.from_dict(manifest.model_config)
     assert agent.cfg.wm_input_dim == 63
+
+
+def _script(name: str):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, REPO / "scripts" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_swap_joint_takes_a_refit_value_path_with_its_calibration(tmp_path):
+    """``scripts/swap_joint.py``: the copy has the new value path and its ``agent``
+    calibration, every other weight of the trained checkpoint, the old value record as what
+    training used, no metrics; a joint with another state path is refused."""
+    import copy
+
+    from samil_core.joint_training import save_joint
+    from samil_core.value_library import default_value_set, value_set_record
+
+    swap = _script("swap_joint").swap
+    agent = SamilAgent(SMALL)
+    trained = value_set_record(default_value_set(), 50.0, 0.4, 3.0, "agent")
+    agent.save(tmp_path / "ck", Manifest(values=trained, metrics={"return_mean": 1.0}))
+    joint = copy.deepcopy(agent.joint)
+    with torch.no_grad():
+        joint.value_adapter[0].weight.add_(1.0)
+    cal = {"agent": {"a": 7.0, "threshold": 0.3, "label": "hazard_edge"}}
+    save_joint(tmp_path / "j", joint, cal, {"text_refit": {"command": "refit"}})
+    swap(tmp_path / "ck", tmp_path / "j", tmp_path / "out")
+    swapped, m = SamilAgent.load(tmp_path / "out")
+    new, old = swapped.state_dict(), agent.state_dict()
+    changed = sorted(k for k in new if not torch.equal(new[k], old[k]))
+    assert changed == ["joint.value_adapter.0.weight"]
+    assert torch.equal(new["joint.value_adapter.0.weight"], joint.value_adapter[0].weight)
+    assert m.values["calibration"] == {
+        "a": 7.0,
+        "threshold": 0.3,
+        "sharpness": 3.0,
+        "label": "agent",
+    }
+    assert m.values["statements"] == trained["statements"] and m.training["values"] == trained
+    assert m.metrics == {} and m.evaluation["before_swap"]["metrics"] == {"return_mean": 1.0}
+    assert m.training["joint_swap"]["joint_text_refit"]["command"] == "refit"
+    with torch.no_grad():
+        joint.state_encoder[0].weight.add_(1.0)
+    save_joint(tmp_path / "j2", joint, cal, {})
+    with pytest.raises(SystemExit, match="state path differs"):
+        swap(tmp_path / "ck", tmp_path / "j2", tmp_path / "out2")
+    assert not (tmp_path / "out2").exists()

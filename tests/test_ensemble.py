@@ -27,6 +27,7 @@ from tests.test_training import fake_episode
 torch.set_num_threads(1)  # small tensors: more threads only contend on a shared machine
 
 REPO = Path(__file__).resolve().parents[1]
+SESSION5_MODEL = "benchmarks/results/runs/samil/seed0/checkpoint"  # seed 0, 300k, c656405
 SMALL = ModelConfig(hidden_dim=16)
 FAST = PlannerConfig(simulations=4, mpc_samples=32)
 
@@ -210,16 +211,21 @@ def test_ensemble_agent_plans_with_its_own_values_in_candidate_unc(env_obs, tmp_
     assert np.array_equal(again.candidate_unc, real.candidate_unc)
 
 
-@pytest.mark.skipif(not (REPO / "models/samil/manifest.json").exists(), reason="no checkpoint")
-def test_committed_aleatoric_model_loads_and_plans_as_before(env_obs):
-    """models/samil (its manifest has no ``ensemble`` key) is the single aleatoric model, with
-    no plan-time values of its own, and plans bit-identically to the code before the ensemble
-    option (values recorded from that code on the same observation) at that code's planner
-    settings (the session-5 steering gains, no detour)."""
-    agent, manifest = SamilAgent.load(REPO / "models/samil")
+@pytest.mark.parametrize("path", ["models/samil", SESSION5_MODEL])
+def test_committed_models_are_single_aleatoric_models(path):
+    """A manifest without an ``ensemble`` key is the single aleatoric model, with no plan-time
+    values of its own."""
+    agent, manifest = SamilAgent.load(REPO / path)
     assert "ensemble" not in manifest.model_config and agent.cfg.ensemble == 0
     assert agent.cfg.to_dict() == manifest.model_config  # re-saving writes the same config
     assert not agent.is_ensemble and agent.own_values is None
+
+
+def test_committed_aleatoric_model_plans_as_before(env_obs):
+    """The session-5 model (the bundled one until session 25) plans bit-identically to the code
+    before the ensemble option (values recorded from that code on the same observation) at
+    that code's planner settings (the session-5 steering gains, no detour)."""
+    agent, _ = SamilAgent.load(REPO / SESSION5_MODEL)
     before = PlannerConfig(steer_gain=2.0, turn_gain=1.5, detour=False)
     p = agent.plan(env_obs, ActingMemory(seed=7), before, mode="auto")
     # recorded on an AVX-512 Intel machine; other CPUs round torch's kernels differently in the

@@ -1,6 +1,7 @@
 """Joint state-value embedding: shapes, calibration, metrics, training smoke test, trained model."""
 
 import hashlib
+import json
 import time
 
 import numpy as np
@@ -129,9 +130,12 @@ def test_train_smoke_and_save_load_round_trip(heldout_rollout, tmp_path):
     joint, stats = train(heldout_rollout.subset(np.arange(300)), FakeTextEncoder(), cfg)
     assert stats["training_statements"] > 100 and np.isfinite(stats["loss"])
     cal = {"default": {"a": 3.0, "threshold": 0.5, "label": "hazard_safety"}}
-    save_joint(tmp_path / "j", joint, cal, {"command": "test"})
+    stale = {"default": {"a": 1.0, "threshold": 0.1, "label": "hazard_safety"}}
+    save_joint(tmp_path / "j", joint, cal, {"command": "test", "calibration": stale})
     loaded, cal2 = load_joint(tmp_path / "j")
     assert cal2 == cal
+    # the manifest says what the weights hold, not the calibration of the manifest passed in
+    assert json.loads((tmp_path / "j" / "manifest.json").read_text())["calibration"] == cal
     obs = torch.from_numpy(heldout_rollout.obs[:50])
     assert torch.allclose(joint.embed_states(obs), loaded.embed_states(obs))
 
