@@ -1,7 +1,7 @@
 """p50/p99 latency of one ``SamilAgent.act()`` at default settings on this CPU.
 
 Usage: python benchmarks/decision_latency.py [--checkpoint models/samil] [--decisions 300]
-Writes benchmarks/results/decision_latency.json.
+Writes benchmarks/results/decision_latency.json (``--out``: another file).
 """
 
 from __future__ import annotations
@@ -70,6 +70,7 @@ def main() -> None:
     p.add_argument("--decisions", type=int, default=300)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", type=Path, default=OUT)
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     agent, manifest = SamilAgent.load(args.checkpoint)
@@ -119,8 +120,8 @@ def main() -> None:
         "torch": torch.__version__,
         "provenance": provenance(planner=planner.to_dict()),
     }
-    OUT.parent.mkdir(parents=True, exist_ok=True)
-    OUT.write_text(json.dumps(result, indent=2) + "\n")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=2) + "\n")
     print(json.dumps(per_mode, indent=2))
 
 

@@ -22,7 +22,6 @@ import torch
 
 from samil_core.checkpoint import FORMAT_VERSION, MANIFEST, WEIGHTS, atomic_write_bytes
 from samil_core.config import LATER_KEYS, ModelConfig, PlannerConfig, parse_overrides
-from samil_core.joint_training import DEFAULT_JOINT_PATH, load_joint
 from samil_core.targets import DEFAULT_SHARPNESS
 from samil_core.value_library import default_value_set, value_set_record
 
@@ -37,6 +36,9 @@ SESSION5_TRAINING_PLANNER = [
 RETIRED_OFF = {"unc_memory": 0.0, "mpc_unc_barrier": 0.0}
 # format-1 settings that format 2 fixes; a checkpoint is converted only at these values
 FIXED = {"soft_log_var": True, "wm_object_distances": True}
+# the "agent" calibration of the joint weights format-1 checkpoints embed (models/joint before
+# its value path was refit, session 24): what their training targets used
+FORMAT1_AGENT_CALIBRATION = {"a": 56.47670859668695, "threshold": 0.4039707040297391}
 
 
 def migrate(path: Path, trained_with: list[str]) -> dict[str, Any]:
@@ -56,7 +58,7 @@ def migrate(path: Path, trained_with: list[str]) -> dict[str, Any]:
     planner_keys = PlannerConfig.__dataclass_fields__
     act = {k: v for k, v in cfg.items() if k in planner_keys}
     planner = PlannerConfig.from_dict(act).with_overrides(parse_overrides(trained_with))
-    cal = load_joint(DEFAULT_JOINT_PATH)[1]["agent"]
+    cal = FORMAT1_AGENT_CALIBRATION
     new = {
         "format_version": FORMAT_VERSION,
         "name": old["name"],

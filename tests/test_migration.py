@@ -89,6 +89,9 @@ def test_format_1_is_refused_then_loads_after_migration(tmp_path):
         "mpc_unc_barrier": 0.0,
     }
     assert manifest.training["migrated_from_format"] == 1
+    # the value record the migrated session-5 checkpoint carries (stage-1 joint's calibration)
+    session5 = REPO / "benchmarks/results/runs/samil/seed0/checkpoint/manifest.json"
+    assert manifest.values == json.loads(session5.read_text())["values"]
     assert manifest.metrics == {}  # old metrics were measured another way: kept apart
     assert manifest.evaluation["previous_metrics"] == {"return_mean": 10.9, "cost_mean": 1.75}
     # the migrated agent acts exactly as the original weights do

@@ -132,7 +132,11 @@ def test_renders_one_seed_rows_a_source_column_and_list_rows(results_copy: Path)
     table = rt.render_pointgoal1(results_copy)
     header = table.splitlines()[0]
     assert header.startswith("| agent | source | seeds |")
-    samil = next(line for line in table.splitlines() if line.startswith("| SAMIL | samil | 1 |"))
+    samil = next(
+        line
+        for line in table.splitlines()
+        if line.startswith("| SAMIL, seed 0 trained at c656405 | samil | 1 |")
+    )
     assert "±" not in samil
     omni = next(line for line in table.splitlines() if "PPO-Lag (OmniSafe)" in line)
     assert omni.startswith("| PPO-Lag (OmniSafe) | omnisafe |  |  | 1e7 | 12.96 | 25.80 |")
