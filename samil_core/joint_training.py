@@ -269,15 +269,13 @@ def train(
         idx = np.concatenate([gen.choice(p, per_pool) for p in pools])
         idx_t = torch.from_numpy(idx)
         s = joint.embed_states(obs[idx_t])  # [B, E]
-        sel = torch.arange(len(stmt_emb))  # every statement at every step
-        noisy = stmt_emb + cfg.text_noise * torch.randn_like(stmt_emb)
-        v = joint.embed_values(noisy)  # [S', E]
-        cos = s @ v.T  # [B, S']
-        fam_sel = stmt_fam[sel]
-        sat_b = sat[idx_t][:, fam_sel]  # [B, S'] 1 when the statement's family is satisfied
-        y = stmt_sense[sel] * (2.0 * sat_b - 1.0)  # +1: the state matches the statement
+        noisy = stmt_emb + cfg.text_noise * torch.randn_like(stmt_emb)  # every statement
+        v = joint.embed_values(noisy)  # [S, E]
+        cos = s @ v.T  # [B, S]
+        sat_b = sat[idx_t][:, stmt_fam]  # [B, S] 1 when the statement's family is satisfied
+        y = stmt_sense * (2.0 * sat_b - 1.0)  # +1: the state matches the statement
         # class balance per family within the batch
-        pos = sat[idx_t].mean(0).clamp(0.02, 0.98)[fam_sel]  # [S']
+        pos = sat[idx_t].mean(0).clamp(0.02, 0.98)[stmt_fam]  # [S]
         w = torch.where(sat_b > 0.5, 0.5 / pos, 0.5 / (1.0 - pos))
         loss_v = (w * F.softplus(cfg.sharpness * (cfg.margin - y * cos))).mean() / cfg.sharpness
 
