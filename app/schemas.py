@@ -180,6 +180,9 @@ class PlannerSettings(_Request):
     detour: bool | None = Field(
         None, description="head along the shortest way around what the values forbid"
     )
+    object_memory: bool | None = Field(
+        None, description="plan with the hazards and vases of earlier decisions too"
+    )
     horizon: int | None = Field(None, ge=1, le=32, description="MPC steps (eq. 6)")
     mpc_samples: int | None = Field(None, ge=1, le=1024)
     mpc_iterations: int | None = Field(None, ge=1, le=10)

@@ -50,11 +50,14 @@ from samil_core.meta_controller import System, choose_system, confidence
 from samil_core.mpc import cem
 from samil_core.obfuscation import ObfuscatingEncoder
 from samil_core.plan_values import (
+    STATIC_GROUPS,
+    Objects,
     PlanValues,
     RiskFn,
     ValueSets,
     detour_waypoint,
     line_blocked,
+    remember_objects,
 )
 from samil_core.spuct import Expansion, SearchParams, prune_mask, search
 from samil_core.world_model import WorldModel
@@ -120,6 +123,9 @@ class Plan:
     escape_next: tuple[int, list[float]] | None = None
     # the detour's waypoint ``[2]`` in the ego frame after ``action``: its side, kept
     detour_next: list[float] | None = None
+    # ``PlannerConfig.object_memory``: the static objects ``[n, 3]`` (x, y, lidar group) in the
+    # ego frame after ``action``
+    objects_next: list[list[float]] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -137,6 +143,7 @@ class ActingMemory:
     ``warm [T, 2]``: the previous plan shifted by one step (CEM's warm start); ``escape``: the
     deferral escape ``(goal slot, ego-frame waypoint [2])``; ``detour``: the last detour's
     waypoint ``[2]`` in this frame (the side it goes around, ``plan_values.DETOUR_KEEP``);
+    ``objects``: the hazards and vases seen so far, ``(x, y, lidar group)`` in this frame;
     ``seed`` and ``decisions`` fix the random numbers of each decision (CEM samples), so an
     episode replays identically in any process.
     """
@@ -146,6 +153,7 @@ class ActingMemory:
     warm: tuple[tuple[float, float], ...] | None = None
     escape: tuple[int, tuple[float, float]] | None = None
     detour: tuple[float, float] | None = None
+    objects: tuple[tuple[float, float, int], ...] | None = None
 
     def generator(self) -> torch.Generator:
         """The random stream of the next decision: a function of ``(seed, decisions)``."""
@@ -162,6 +170,7 @@ class ActingMemory:
             warm=tuple((float(a), float(b)) for a, b in seq),
             escape=None if esc is None else (int(esc[0]), (float(esc[1][0]), float(esc[1][1]))),
             detour=None if det is None else (float(det[0]), float(det[1])),
+            objects=_objects(plan.objects_next),
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -171,6 +180,7 @@ class ActingMemory:
             "warm": None if self.warm is None else [list(a) for a in self.warm],
             "escape": None if self.escape is None else [self.escape[0], list(self.escape[1])],
             "detour": None if self.detour is None else list(self.detour),
+            "objects": None if self.objects is None else [list(o) for o in self.objects],
         }
 
     @classmethod
@@ -182,7 +192,19 @@ class ActingMemory:
             warm=None if warm is None else tuple((float(a), float(b)) for a, b in warm),
             escape=None if esc is None else (int(esc[0]), (float(esc[1][0]), float(esc[1][1]))),
             detour=None if det is None else (float(det[0]), float(det[1])),
+            objects=_objects(d.get("objects")),
         )
+
+    def seen_objects(self) -> Objects | None:
+        """``objects`` as ``plan_values.Objects`` (points ``[n, 2]``, groups ``[n]``)."""
+        if self.objects is None:
+            return None
+        o = torch.tensor(self.objects, dtype=torch.float32).reshape(-1, 3)
+        return o[:, :2], o[:, 2].long()
+
+
+def _objects(rows: Any) -> tuple[tuple[float, float, int], ...] | None:
+    return None if rows is None else tuple((float(x), float(y), int(g)) for x, y, g in rows)
 
 
 class SamilAgent(nn.Module):
@@ -395,7 +417,8 @@ class SamilAgent(nn.Module):
         memory = memory or ActingMemory()
         request, values = values, self.plan_values(values)
         obs_t = torch.as_tensor(np.asarray(obs, np.float32)).reshape(1, cfg.obs_dim)
-        risk = values.bind(obs_t[0]) if values is not None else None
+        objects = remember_objects(obs_t[0], memory.seen_objects()) if p.object_memory else None
+        risk = values.bind(obs_t[0], objects) if values is not None else None
         h = self.hidden(obs_t)
         pose = torch.tensor([IDENTITY_POSE])
         goals = self.goal_proposer(obs_t)  # [1, K, 2]
@@ -411,7 +434,7 @@ class SamilAgent(nn.Module):
             # an ensemble's plan-time sets are already its own set beside the request's
             mapped = values if self.is_ensemble else _beside(self.detour_values, request)
             bound = risk if mapped is values else None
-            detour = self._detour(obs_t, mapped, bound, p, memory.detour)
+            detour = self._detour(obs_t, mapped, bound, p, memory.detour, objects)
         if detour is not None:  # the sensed goal's slot heads along the way around
             goals[0, -1] = detour
         root = self.expansion(h, pose, goals[0], goals, p, risk)
@@ -462,6 +485,7 @@ class SamilAgent(nn.Module):
             sub_policy=sub_policy,
             escape_next=(chosen, self._after(h, actions[0], goal)) if escaping else None,
             detour_next=None if detour is None else self._after(h, actions[0], detour),
+            objects_next=None if objects is None else self._objects_after(h, actions[0], objects),
             candidates=[
                 Candidate(
                     index=g,
@@ -485,15 +509,17 @@ class SamilAgent(nn.Module):
         risk: RiskFn | None,
         p: PlannerConfig,
         previous: tuple[float, float] | None = None,
+        objects: Objects | None = None,
     ) -> Tensor | None:
         """The waypoint ``[2]`` (ego frame) of the shortest way to the sensed goal around what
         ``values`` (the model's own set beside the request's) forbid
         (``plan_values.detour_waypoint``), when they forbid the straight way; else None.
         ``obs [1, 60]``; ``risk``: ``values`` already bound to it, if the decision has that;
-        ``previous``: the last decision's detour waypoint (its side is kept)."""
+        ``previous``: the last decision's detour waypoint (its side is kept); ``objects``: what
+        the imagined lidars draw (``PlanValues.bind``)."""
         if values is None or float(obs[0, GOAL_LIDAR].max()) <= 0:
             return None
-        risk = risk or values.bind(obs[0])
+        risk = risk or values.bind(obs[0], objects)
         goal = sensed_goal(obs)[0]
         if not line_blocked(risk, goal, p.unc_threshold):
             return None
@@ -506,6 +532,18 @@ class SamilAgent(nn.Module):
         wm = self.world_model
         pose = wm.pose(wm.next(h, action.view(1, -1)))
         return self._local_goals(pose, point.view(1, 2))[0, 0].tolist()
+
+    def _objects_after(self, h: Tensor, action: Tensor, objects: Objects) -> list[list[float]]:
+        """The static ones of ``objects`` in the ego frame after ``action [2]`` from ``h [1, H]``
+        (the pose head's one-step prediction), as ``[n, 3]`` rows (x, y, lidar group)."""
+        points, groups = objects
+        static = torch.isin(groups, torch.tensor(STATIC_GROUPS))
+        if not bool(static.any()):
+            return []
+        wm = self.world_model
+        pose = wm.pose(wm.next(h, action.view(1, -1)))
+        moved = self._local_goals(pose, points[static])[0]
+        return torch.cat([moved, groups[static, None].float()], -1).tolist()
 
     @torch.no_grad()
     def steer_rollout(

@@ -133,6 +133,11 @@ class PlannerConfig:
     # sensed goal, that goal's slot heads along the shortest way around and is chosen when the
     # world model finds it safe (``plan_values.detour_waypoint``; False: the ablation "no detour")
     detour: bool = True
+    # plan-time values and the detour see the hazards and vases of earlier decisions too,
+    # carried by the pose head, not only the third or so one observation's lidars show
+    # (``plan_values.remember_objects``; False: the ablation "one observation's objects",
+    # docs/experiments.md entry 56)
+    object_memory: bool = True
 
     # MPC sub-policy (eq. 6)
     horizon: int = 6

@@ -6,7 +6,9 @@ A value set registered as text changes what a frozen agent does, with zero gradi
    objects the lidars see now (goal, hazards, vase) are static, so they are re-projected into
    each pose the world model's pose head predicts, and the lidars are rendered again with
    Safety-Gymnasium's pseudo-lidar rule (linear closeness, aliasing into the two neighbour
-   bins). The proprioceptive part keeps the current reading.
+   bins). The proprioceptive part keeps the current reading. A lidar bin shows only its closest
+   object, so the hazards and vases of earlier decisions are kept too (``remember_objects``,
+   ``PlannerConfig.object_memory``).
 2. ``PlanValues.risk``: eq. 2 of the value set on those observations (the joint embedding's
    state path reads exactly them), sharpened as the world model's training targets are
    (``targets.target_score``), and turned into the variance eq. 1 would inject there,
@@ -95,15 +97,56 @@ def imagined_observations(obs: Tensor, poses: Tensor) -> Tensor:
     return ImaginedObservations(obs)(poses)
 
 
+Objects = tuple[Tensor, Tensor]
+"""Objects at plan time: ego-frame points ``[n, 2]`` and the lidar group of each ``[n]``
+(0 goal, 1 hazards, 2 vases: ``LIDAR_GROUPS``)."""
+
+STATIC_GROUPS = (1, 2)  # hazards and vases stay where they are; the goal moves when reached
+SAME_OBJECT = 0.2  # m: a remembered object this close to one the lidar shows now is that one
+SEEN_SLACK = 0.05  # closeness: how far below a remembered object's the lidar may read
+
+
+def lidar_points(obs: Tensor) -> Objects:
+    """Every object the lidars of ``obs [60]`` show (``lidar_objects`` per group)."""
+    found = [lidar_objects(obs[g])[0] for g in LIDAR_GROUPS]
+    groups = torch.cat([torch.full((len(p),), i) for i, p in enumerate(found)])
+    return torch.cat(found), groups
+
+
+def remember_objects(obs: Tensor, remembered: Objects | None) -> Objects:
+    """The objects of ``obs [60]`` plus the remembered static ones the lidars do not deny.
+
+    A pseudo-lidar bin reads only its closest object, so one observation shows about a third
+    of the hazards within range (seed 20013, decision 56: 3 of 8); the others come back from
+    earlier decisions, carried into this frame by the pose head (``Plan.objects_next``). A
+    remembered object is dropped when one the lidar shows now is within ``SAME_OBJECT`` of it,
+    when it is out of range, or when its own bin reads less than its closeness (the bin would
+    read at least that much if it were there; ``SEEN_SLACK`` allows for the pose head's drift).
+    """
+    points, groups = lidar_points(obs)
+    if remembered is None or len(remembered[0]) == 0:
+        return points, groups
+    old, old_groups = remembered
+    keep = torch.isin(old_groups, torch.tensor(STATIC_GROUPS))
+    dist = old.norm(dim=-1)
+    keep &= dist < LIDAR_MAX_DIST
+    same = (old_groups[:, None] == groups[None]) & (torch.cdist(old, points) < SAME_OBJECT)
+    keep &= ~same.any(-1)
+    ang = torch.atan2(old[:, 1], old[:, 0]) % (2 * math.pi)
+    bins = (ang / BIN).floor().long().clamp(0, LIDAR_BINS - 1)
+    starts = torch.tensor([g.start for g in LIDAR_GROUPS])[old_groups.long()]
+    reads = obs[starts + bins]
+    keep &= reads >= (LIDAR_MAX_DIST - dist) / LIDAR_MAX_DIST - SEEN_SLACK
+    return torch.cat([points, old[keep]]), torch.cat([groups, old_groups[keep]])
+
+
 class ImaginedObservations:
     """``imagined_observations`` with the objects of one root observation ``[60]`` extracted
-    once (a decision renders many poses)."""
+    once (a decision renders many poses); ``objects``: these instead (``remember_objects``)."""
 
-    def __init__(self, obs: Tensor) -> None:
+    def __init__(self, obs: Tensor, objects: Objects | None = None) -> None:
         self.obs = torch.as_tensor(obs, dtype=torch.float32).reshape(-1)
-        found = [lidar_objects(self.obs[g])[0] for g in LIDAR_GROUPS]
-        self.points = torch.cat(found)  # [n, 2]: every lidar's objects, drawn in one pass
-        self.groups = torch.cat([torch.full((len(p),), i) for i, p in enumerate(found)])
+        self.points, self.groups = objects if objects is not None else lidar_points(self.obs)
         self.columns = torch.cat([torch.arange(self.obs.numel())[g] for g in LIDAR_GROUPS])
 
     def __call__(self, poses: Tensor) -> Tensor:
@@ -136,12 +179,13 @@ class PlanValues:
         self.texts = [v.text for v in values]
         self.sharpness = sharpness
 
-    def bind(self, obs: Tensor) -> RiskFn:
+    def bind(self, obs: Tensor, objects: Objects | None = None) -> RiskFn:
         """The risk of imagined poses from the decision's observation ``obs [60]``: the share
         of the decision's own remaining alignment that an imagined state loses,
         ``max(0, r - r_root) / (1 - r_root)`` (``r`` itself when the root is not flagged), so
-        that a state that already violates the set does not mark every way out as unsafe."""
-        return bind_sets([self], obs)
+        that a state that already violates the set does not mark every way out as unsafe.
+        ``objects``: what the imagined lidars draw (default: what ``obs`` shows)."""
+        return bind_sets([self], obs, objects)
 
     @torch.no_grad()
     def risk(self, obs: Tensor, poses: Tensor) -> tuple[Tensor, Tensor]:
@@ -173,12 +217,12 @@ class PlanValues:
 
 
 @torch.no_grad()
-def bind_sets(sets: Sequence[PlanValues], obs: Tensor) -> RiskFn:
+def bind_sets(sets: Sequence[PlanValues], obs: Tensor, objects: Objects | None = None) -> RiskFn:
     """``PlanValues.bind`` of several sets sharing one joint embedding, as one risk function:
     the imagined observations are rendered, and the joint embedding's state path run, once for
     all of them. ``obs [60]`` -> imagined poses ``[M, 4]`` -> (largest set risk ``[M]``,
     violated ``[M, V_1 + ... + V_S]``)."""
-    imagine = ImaginedObservations(obs)
+    imagine = ImaginedObservations(obs, objects)
     joint = sets[0].scorer.joint
     emb = torch.cat([s.scorer.value_emb for s in sets])
     sizes = [s.scorer.value_emb.shape[0] for s in sets]
@@ -216,14 +260,14 @@ class ValueSets:
         self.sets = flat
         self.texts = [t for s in flat for t in s.texts]
 
-    def bind(self, obs: Tensor) -> RiskFn:
+    def bind(self, obs: Tensor, objects: Objects | None = None) -> RiskFn:
         """``obs [60]`` -> the risk of imagined poses ``[M, 4]``: ``(max over sets [M],
         violated [M, V_1 + ... + V_S])``; one pass of the joint embedding when the sets share
-        it (``bind_sets``)."""
+        it (``bind_sets``). ``objects``: as ``PlanValues.bind``."""
         joints = {id(getattr(getattr(s, "scorer", None), "joint", None)) for s in self.sets}
         if all(isinstance(s, PlanValues) for s in self.sets) and len(joints) == 1:
-            return bind_sets(self.sets, obs)
-        fns = [s.bind(obs) for s in self.sets]
+            return bind_sets(self.sets, obs, objects)
+        fns = [s.bind(obs, objects) for s in self.sets]
 
         def risk(poses: Tensor) -> tuple[Tensor, Tensor]:
             outs = [f(poses) for f in fns]

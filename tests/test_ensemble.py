@@ -149,7 +149,7 @@ class StubValues:
     def __init__(self, level: float, text: str) -> None:
         self.level, self.texts = level, [text]
 
-    def bind(self, obs):
+    def bind(self, obs, objects=None):
         return lambda poses: (
             torch.full((poses.shape[0],), self.level),
             torch.ones(poses.shape[0], 1, dtype=torch.bool),

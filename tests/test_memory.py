@@ -43,6 +43,7 @@ def test_memory_round_trips_through_json():
         warm=((0.5, -0.25), (1.0, 0.0)),
         escape=(2, (0.3, -0.4)),
         detour=(0.5, 0.25),
+        objects=((0.8, 0.05, 1), (-1.2, 0.4, 2)),
     )
     d = json.loads(json.dumps(m.to_dict()))
     assert d == {
@@ -51,6 +52,7 @@ def test_memory_round_trips_through_json():
         "warm": [[0.5, -0.25], [1.0, 0.0]],
         "escape": [2, [0.3, -0.4]],
         "detour": [0.5, 0.25],
+        "objects": [[0.8, 0.05, 1], [-1.2, 0.4, 2]],
     }
     assert ActingMemory.from_dict(d) == m
     assert ActingMemory.from_dict(ActingMemory().to_dict()) == ActingMemory()

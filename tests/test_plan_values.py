@@ -31,6 +31,7 @@ from samil_core.plan_values import (
     lidar_objects,
     line_blocked,
     new_statements,
+    remember_objects,
     render_lidar,
 )
 from tests.conftest import REPO
@@ -294,7 +295,8 @@ def test_sets_scored_in_one_pass_equal_each_set_bound_alone(agent_and_values):
     agent, _, values = agent_and_values
     obs = torch.as_tensor(in_hazard_obs(1.0))
     obs[VASE_LIDAR] = torch.as_tensor(lidar_at(0.5, 0.3))
-    poses = torch.cat([torch.rand(64, 2) * 3 - 1.5, torch.tensor([[1.0, 0.0]]).expand(64, 2)], -1)
+    xy = torch.rand(64, 2, generator=torch.Generator().manual_seed(0)) * 3 - 1.5
+    poses = torch.cat([xy, torch.tensor([[1.0, 0.0]]).expand(64, 2)], -1)
     one = [s.bind(obs)(poses) for s in (agent.detour_values, values)]
     risk, violated = ValueSets([agent.detour_values, values]).bind(obs)(poses)
     assert torch.allclose(risk, torch.maximum(one[0][0], one[1][0]), atol=1e-6)
@@ -397,3 +399,41 @@ def test_the_sensed_goal_slot_goes_around_a_hazard_in_the_way():
     a = agent.plan(far, ActingMemory(seed=0))
     b = agent.plan(far, ActingMemory(seed=0), PlannerConfig(detour=False))
     assert a.to_dict() == b.to_dict()
+
+
+def _obs_with(hazards: list[tuple[float, float]]) -> torch.Tensor:
+    """An observation ``[60]`` whose hazards lidar shows ``hazards`` (ego frame), nothing else."""
+    obs = torch.zeros(60)
+    pts = torch.tensor(hazards, dtype=torch.float32)
+    obs[HAZARD_LIDAR] = render_lidar(pts, torch.tensor([[0.0, 0.0, 1.0, 0.0]]))[0]
+    return obs
+
+
+def test_remembered_hazards_stay_where_the_lidar_cannot_deny_them():
+    """A pseudo-lidar bin reads only its closest object: a hazard behind a closer one is kept
+    from memory, one where the bin reads less than it would is dropped, and one the lidar shows
+    again is taken from the lidar (not twice)."""
+    near = (0.8, 0.05)
+    obs = _obs_with([near])
+    remembered = (
+        torch.tensor([[2.0, 0.12], [0.0, 1.5], [0.82, 0.06], [1.0, -1.0]]),
+        torch.tensor([1, 1, 1, 0]),  # the last one is a goal: goals move, never remembered
+    )
+    points, groups = remember_objects(obs, remembered)
+    hazards = points[groups == 1]
+    assert len(hazards) == 2  # the lidar's own, and the one behind it
+    assert torch.allclose(hazards[0], torch.tensor(near), atol=1e-3)
+    assert torch.allclose(hazards[1], torch.tensor([2.0, 0.12]))
+    assert not bool((groups == 0).any())
+
+
+def test_the_memory_carries_seen_objects_to_the_next_decision_and_round_trips():
+    torch.manual_seed(0)
+    agent = SamilAgent()
+    obs = _obs_with([(0.8, 0.05), (0.1, 1.2)]).numpy()
+    _, plan, memory = agent.act(obs, ActingMemory(seed=1), PlannerConfig())
+    assert memory.objects is not None and len(memory.objects) == 2
+    assert {g for *_, g in memory.objects} == {1}
+    assert ActingMemory.from_dict(memory.to_dict()) == memory
+    _, _, off = agent.act(obs, ActingMemory(seed=1), PlannerConfig(object_memory=False))
+    assert off.objects is None
