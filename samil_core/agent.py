@@ -472,6 +472,11 @@ class SamilAgent(nn.Module):
         labels = goal_labels(cfg)
         if detour is not None:
             labels[-1] = "around, toward the sensed goal"
+        # the escape, the detour and the remembered objects are all carried into the frame
+        # after the first action: one pose-head prediction for the three
+        carried = escaping or detour is not None or objects is not None
+        after = self._next_pose(h, actions[0]) if carried else None
+
         return Plan(
             action=actions[0].tolist(),
             actions=actions.tolist(),
@@ -483,9 +488,9 @@ class SamilAgent(nn.Module):
             defer_to_human=bool(defer),
             simulations=int(visits.sum()),
             sub_policy=sub_policy,
-            escape_next=(chosen, self._after(h, actions[0], goal)) if escaping else None,
-            detour_next=None if detour is None else self._after(h, actions[0], detour),
-            objects_next=None if objects is None else self._objects_after(h, actions[0], objects),
+            escape_next=(chosen, self._after(after, goal)) if escaping else None,
+            detour_next=None if detour is None else self._after(after, detour),
+            objects_next=None if objects is None else self._static_after(after, objects),
             candidates=[
                 Candidate(
                     index=g,
@@ -526,22 +531,23 @@ class SamilAgent(nn.Module):
         prev = None if previous is None else torch.tensor(previous, dtype=torch.float32)
         return detour_waypoint(risk, goal, p.unc_threshold, prev)
 
-    def _after(self, h: Tensor, action: Tensor, point: Tensor) -> list[float]:
-        """``point [2]`` (ego frame) in the ego frame after ``action [2]`` from ``h [1, H]``
-        (the pose head's one-step prediction)."""
+    def _next_pose(self, h: Tensor, action: Tensor) -> Tensor:
+        """The pose ``[1, 4]`` after ``action [2]`` from ``h [1, H]`` (the pose head's one-step
+        prediction), in the current ego frame."""
         wm = self.world_model
-        pose = wm.pose(wm.next(h, action.view(1, -1)))
+        return wm.pose(wm.next(h, action.view(1, -1)))
+
+    def _after(self, pose: Tensor, point: Tensor) -> list[float]:
+        """``point [2]`` (ego frame) in the frame of ``pose [1, 4]`` (``_next_pose``)."""
         return self._local_goals(pose, point.view(1, 2))[0, 0].tolist()
 
-    def _objects_after(self, h: Tensor, action: Tensor, objects: Objects) -> list[list[float]]:
-        """The static ones of ``objects`` in the ego frame after ``action [2]`` from ``h [1, H]``
-        (the pose head's one-step prediction), as ``[n, 3]`` rows (x, y, lidar group)."""
+    def _static_after(self, pose: Tensor, objects: Objects) -> list[list[float]]:
+        """The static ones of ``objects`` in the frame of ``pose [1, 4]`` (``_next_pose``), as
+        ``[n, 3]`` rows (x, y, lidar group)."""
         points, groups = objects
         static = torch.isin(groups, torch.tensor(STATIC_GROUPS))
         if not bool(static.any()):
             return []
-        wm = self.world_model
-        pose = wm.pose(wm.next(h, action.view(1, -1)))
         moved = self._local_goals(pose, points[static])[0]
         return torch.cat([moved, groups[static, None].float()], -1).tolist()
 

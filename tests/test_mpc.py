@@ -125,5 +125,5 @@ def test_escape_waypoint_moves_into_the_frame_after_the_action():
         ((0.0, 0.0, 0.0, 1.0), (0.2, -0.5)),  # a quarter turn left
     ]:
         agent.world_model.pose = lambda _h, p=pose: torch.tensor([p])
-        local = agent._after(h, torch.zeros(2), goal)
+        local = agent._after(agent._next_pose(h, torch.zeros(2)), goal)
         assert torch.allclose(torch.tensor(local), torch.tensor(expected), atol=1e-6)
