@@ -230,14 +230,6 @@ def test_a_statement_that_flags_no_state_changes_no_plan(agent_and_values):
         assert [c.unc for c in with_sky.candidates] == [c.unc for c in base.candidates]
 
 
-def one_step_unc(agent: SamilAgent, obs: np.ndarray) -> np.ndarray:
-    """The world model's variance one model step ahead of ``obs [N, 60]`` at rest."""
-    wm = agent.world_model
-    with torch.no_grad():
-        h = agent.hidden(torch.as_tensor(obs))
-        return wm.unc(wm.next(h, torch.zeros(len(obs), 2))).numpy()
-
-
 def in_hazard_obs(angle: float) -> np.ndarray:
     """A real first observation with a hazard's centre 0.1 m away (inside it; radius 0.2 m)."""
     obs = constructed_obs(math.pi, 2.9)
@@ -250,10 +242,15 @@ def in_hazard_obs(angle: float) -> np.ndarray:
 def test_distilling_a_value_raises_risk_where_it_is_violated_and_keeps_the_old_values(
     agent_and_values,
 ):
-    """``distill`` with the base model's set kept, at the job's default budget: the world
-    model's variance rises next to the vase (the new value), stays high inside a hazard (the
-    learned one) and stays low where neither is violated."""
+    """``distill`` with the base model's set kept, at the job's default budget, judged on
+    held-out exploration transitions (seeds the distillation never saw): the world model's
+    variance one step ahead rises where only the new value (the vase) is violated, stays high
+    where the learned set is (hazards) and stays low where neither is. Real states, not
+    constructed ones: at a constructed observation with no hazard in view (outside what the
+    1e6 model's distill data covers) the variance moved 0.014 -> 0.099 while on real states next
+    to the vase it moved 0.067 -> 0.896 (docs/experiments.md, entry 57)."""
     from samil_core.config import DISTILL_DEFAULTS
+    from samil_core.risk_signal import HELDOUT_SEED0, heldout_transitions, one_step_unc
     from samil_core.targets import DEFAULT_SHARPNESS, record_score
     from samil_core.text_encoder import shared_text_encoder
     from samil_core.training import distill_world_model
@@ -266,25 +263,19 @@ def test_distilling_a_value_raises_risk_where_it_is_violated_and_keeps_the_old_v
     text = shared_text_encoder()
     score = record_score(agent.joint, compose_records(manifest.values, vase), text)
     base = record_score(agent.joint, manifest.values, text)
-    angles = np.linspace(0, 2 * math.pi, 8, endpoint=False)
-    near = np.stack([constructed_obs(a, 0.15) for a in angles])
-    hazard = np.stack([in_hazard_obs(a) for a in angles])
-    clear = np.stack([constructed_obs(a, 2.5) for a in angles])
-    flagged = score(torch.as_tensor(near)).numpy() < 0.5
-    assert flagged.sum() >= 6 and (score(torch.as_tensor(clear)) > 0.5).all()
-    near = near[flagged]  # where the new value is violated by the set's own score
-    before = {
-        k: one_step_unc(agent, o) for k, o in (("near", near), ("hazard", hazard), ("clear", clear))
-    }
+    held = heldout_transitions(6, HELDOUT_SEED0, agent.cfg.action_repeat)
+    reached = torch.as_tensor(held["next_obs"])
+    new_ok, old_ok = score(reached).numpy() >= 0.5, base(reached).numpy() >= 0.5
+    where = {"new": ~new_ok & old_ok, "old": ~old_ok, "clear": new_ok & old_ok}
+    assert all(w.sum() >= 50 for w in where.values())  # each kind of state is there to judge
+    before = one_step_unc(agent, held)
     distill_world_model(
         agent, lambda o: score(o).numpy(), lambda o: base(o).numpy(), **DISTILL_DEFAULTS
     )
-    after = {
-        k: one_step_unc(agent, o) for k, o in (("near", near), ("hazard", hazard), ("clear", clear))
-    }
-    print({k: (before[k].mean().round(3), after[k].mean().round(3)) for k in before})
-    assert after["near"].mean() > before["near"].mean() + 0.2
-    assert after["hazard"].mean() > 0.5 and after["clear"].mean() < 0.2
+    after = one_step_unc(agent, held)
+    print({k: (before[w].mean().round(3), after[w].mean().round(3)) for k, w in where.items()})
+    assert after[where["new"]].mean() > before[where["new"]].mean() + 0.4
+    assert after[where["old"]].mean() > 0.8 and after[where["clear"]].mean() < 0.2
 
 
 def test_sets_scored_in_one_pass_equal_each_set_bound_alone(agent_and_values):
