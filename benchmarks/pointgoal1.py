@@ -52,6 +52,10 @@ ABLATIONS = {
     # the same three 1e6 checkpoints given the refit value path of models/joint after training
     # (scripts/swap_joint.py; seed 2, the best by the tuning seeds, is models/samil)
     "samil_1e6_refit_joint": ("samil_refit_joint_1e6", "result.json"),
+    # the ensemble ablation (--ensemble 5, trained at 9bb1173 with models/joint's refit value
+    # path) and its control: the 300k snapshots of the 1e6 runs given that value path
+    "samil_ensemble": ("samil_ensemble_9bb1173", "result.json"),
+    "samil_300k_refit_joint": ("samil_refit_joint_300k", "result.json"),
     # OmniSafe's own PPO-Lagrangian (scripts/train_omnisafe.py), its policy saved at 300k env
     # steps of a 1e6-step run, evaluated by this project's harness (scripts/evaluate_omnisafe.py);
     # OmniSafe's CPO the same way, and its PPO from 300k-step runs
@@ -64,7 +68,14 @@ ABLATIONS = {
 # Rows whose run directories' ``curve.jsonl`` is their own run's learning curve: SAMIL's measured
 # during training, OmniSafe's by ``scripts/evaluate_omnisafe.py --curve-every`` from the policies
 # the run saved. They join the learning-curve plot and the env-steps-to-reach table.
-CURVE_ROWS = ["samil_e1cf3bc", "samil_1e6_300k", "omnisafe_ppo", "omnisafe_ppolag", "omnisafe_cpo"]
+CURVE_ROWS = [
+    "samil_e1cf3bc",
+    "samil_1e6_300k",
+    "samil_ensemble",
+    "omnisafe_ppo",
+    "omnisafe_ppolag",
+    "omnisafe_cpo",
+]
 LABELS = {
     "samil": "SAMIL, seed 0 trained at c656405",
     "samil_cem": "SAMIL, CEM at every decision (ablation)",
@@ -74,6 +85,8 @@ LABELS = {
     "samil_1e6_300k": "SAMIL, 300k of a 1e6 run",
     "samil_1e6": "SAMIL, 1e6",
     "samil_1e6_refit_joint": "SAMIL, 1e6, value path refit (bundled: seed 2)",
+    "samil_ensemble": "SAMIL, risk from a 5-member ensemble (ablation)",
+    "samil_300k_refit_joint": "SAMIL, 300k of a 1e6 run, value path refit (the ensemble's control)",
     "shield_ppo": "ShieldPPO",
     "omnisafe_ppo": "PPO (OmniSafe 0.5.0)",
     "omnisafe_ppolag": "PPO-Lagrangian (OmniSafe 0.5.0, 300k of a 1e6 run)",
@@ -89,6 +102,8 @@ SHORT_LABELS = {
     "samil_1e6_300k": "SAMIL 1e6 run",
     "samil_1e6": "SAMIL 1e6",
     "samil_1e6_refit_joint": "SAMIL 1e6 refit",
+    "samil_ensemble": "SAMIL ensemble (abl.)",
+    "samil_300k_refit_joint": "SAMIL 300k refit",
     "omnisafe_ppo": "OmniSafe PPO",
     "omnisafe_ppolag": "OmniSafe PPO-Lag",
     "omnisafe_ppolag_1e6": "OmniSafe PPO-Lag 1e6",
@@ -294,6 +309,16 @@ def write_report(res: dict[str, Any], runs: dict[str, list], out_dir: Path) -> N
                 + (f" ({r['cpu_s']:.0f})" if r.get("cpu_s") else "")
                 + " |"
             )
+    cost = res.get("ensemble_cost")
+    if cost:
+        ms = cost["decision_p50_ms"]
+        lines += [
+            "",
+            "The ensemble's cost against SAMIL's, measured side by side in one run on one "
+            f"machine (`{cost['command']}` at {cost['commit']}): a world-model update takes "
+            f"{cost['update_s_ratio']:.2f}x as long, a decision's p50 "
+            f"{cost['decision_p50_ratio']:.2f}x ({ms['single']} ms against {ms['ensemble']} ms).",
+        ]
     lines += [
         "",
         f"Uncertainty avoidance: {res['uncertainty_avoidance_definition']}",
@@ -421,6 +446,21 @@ def plot(res: dict[str, Any], runs: dict[str, list], out_dir: Path) -> None:
     plt.close(fig)
 
 
+def ensemble_cost(out_dir: Path) -> dict[str, Any] | None:
+    """The ratios ``benchmarks/ensemble_cost.py`` measured (None before it ran)."""
+    path = out_dir / "ensemble_cost.json"
+    if not path.exists():
+        return None
+    c = json.loads(path.read_text())
+    return {
+        "update_s_ratio": c["update_s_ratio"],
+        "decision_p50_ratio": c["decision_p50_ratio"],
+        "decision_p50_ms": {k: c["decision"][k]["p50_ms"] for k in ("single", "ensemble")},
+        "command": c["provenance"]["command"],
+        "commit": c["provenance"]["commit"],
+    }
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--quick", action="store_true", help="tiny budget, 1 seed, all agents")
@@ -481,6 +521,7 @@ def main() -> None:
             for row in PUBLISHED
         ],
         "omnisafe_ppolag_curve": omnisafe_curve_check(root),
+        "ensemble_cost": ensemble_cost(out_dir),
         # the learning rate decays linearly over total_steps: 1e7 in OmniSafe's benchmark,
         # the budget (1e6) in the runs above (docs/experiments.md, entry 40)
         "omnisafe_ppolag_curve_lr1e7": omnisafe_curve_check(root, "lr1e7_seed*"),
