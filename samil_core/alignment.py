@@ -127,7 +127,7 @@ def calibrate(raw: Tensor, aligned: Tensor, steps: int = 200) -> tuple[float, fl
         return loss
 
     opt.step(closure)
-    slope, bias = float(w[0]), float(w[1])
+    slope, bias = (float(x) for x in w.detach())
     slope = max(slope, 1e-3)  # a higher similarity must never mean less aligned
     a = slope / float(sd)
     threshold = float(mu) - bias * float(sd) / slope

@@ -298,7 +298,8 @@ def train(
         torch.nn.utils.clip_grad_norm_(joint.parameters(), 5.0)
         opt.step()
         sched.step()
-        stats = {"loss": float(loss), "loss_values": float(loss_v), "loss_captions": float(loss_c)}
+        parts = {"loss": loss, "loss_values": loss_v, "loss_captions": loss_c}
+        stats = {k: float(v.detach()) for k, v in parts.items()}
         if progress is not None:
             progress(step, stats)
     joint.eval()
@@ -387,8 +388,8 @@ def refit_value_path(
     with torch.no_grad():
         kept = (new.embed_values(x_anchor) * anchors).sum(-1)  # [A]
     stats = {
-        "loss_anchor": round(float(loss_anchor), 4),
-        "loss_paraphrase": round(float(loss_para), 4),
+        "loss_anchor": round(float(loss_anchor.detach()), 4),
+        "loss_paraphrase": round(float(loss_para.detach()), 4),
         "anchor_cos_min": round(float(kept.min()), 4),
         "anchor_cos_mean": round(float(kept.mean()), 4),
         "anchors": len(lib),

@@ -38,7 +38,9 @@ class TextEncoder:
         self.model_name = model or os.environ.get("SAMIL_TEXT_MODEL", DEFAULT_TEXT_MODEL)
         path = resolve_model_path(self.model_name)
         self._model = SentenceTransformer(path, device=device, local_files_only=True)
-        self.dim = int(self._model.get_sentence_embedding_dimension())
+        # renamed in sentence-transformers 5.7 (the old name warns); the pin allows >= 5.0
+        dimension = getattr(self._model, "get_embedding_dimension", None)
+        self.dim = int((dimension or self._model.get_sentence_embedding_dimension)())
         self._cache: dict[str, np.ndarray] = {}
 
     def encode(self, texts: list[str]) -> Tensor:

@@ -617,7 +617,7 @@ def distill_goal_prior(
         opt.zero_grad()
         loss.backward()
         opt.step()
-    return float(loss)
+    return float(loss.detach())
 
 
 # -- the run ---------------------------------------------------------------------------------

@@ -181,7 +181,7 @@ class ShieldHooks(PPOHooks):
             self.opt.zero_grad()
             loss.backward()
             self.opt.step()
-            losses.append(float(loss))
+            losses.append(float(loss.detach()))
         self.active = True
         out["shield_loss"] = float(np.mean(losses[-50:]))
         return out
