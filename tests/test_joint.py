@@ -304,7 +304,7 @@ def test_refit_moves_only_the_value_path_keeps_anchors_and_pulls_paraphrases_to_
     anchors = joint.embed_values(x)
     kept = (anchors * new.embed_values(x)).sum(-1)
     assert kept.min() > 0.9
-    assert stats["anchor_cos_min"] == pytest.approx(float(kept.min()), abs=1e-4)
+    assert stats["anchor_cos_min"] == pytest.approx(float(kept.min().detach()), abs=1e-4)
     assert stats["paraphrases"] == len(para)
 
     def proto(fam, sense):
@@ -319,7 +319,7 @@ def test_refit_moves_only_the_value_path_keeps_anchors_and_pulls_paraphrases_to_
     def to_own(m):  # mean cosine to the own prototype, share nearer it than the opposite one
         e = m.embed_values(xs)
         c_own, c_other = (e * own).sum(-1), (e * other).sum(-1)
-        return float(c_own.mean()), float((c_own > c_other).float().mean())
+        return float(c_own.mean().detach()), float((c_own > c_other).float().mean())
 
     (before, _), (after, right) = to_own(joint), to_own(new)
     assert after > before + 0.05 and right > 0.95
