@@ -32,7 +32,7 @@ def test_soft_bound_stays_inside_and_keeps_its_gradient():
     y = soft_bound(x, -8.0, 0.0)
     assert (y > -8.0).all() and (y < 1e-3).all()  # softplus(-8) = 3.4e-4 above the top
     assert torch.allclose(y[150:160], torch.zeros(10) - 0.69, atol=0.35)  # x = 0..0.9: ~-log 2
-    assert abs(float(y[110]) + 4.0) < 0.05  # x = -4: about the identity
+    assert abs(float(y[110].detach()) + 4.0) < 0.05  # x = -4: about the identity
     y.sum().backward()
     assert (x.grad > 0).all()  # a hard clamp has zero gradient past the bounds
     near = (x.detach() > -13) & (x.detach() < 5)
