@@ -200,3 +200,21 @@ def test_swap_joint_takes_a_refit_value_path_with_its_calibration(tmp_path):
     with pytest.raises(SystemExit, match="state path differs"):
         swap(tmp_path / "ck", tmp_path / "j2", tmp_path / "out2")
     assert not (tmp_path / "out2").exists()
+
+
+COMMITTED = sorted(
+    p.parent.relative_to(REPO)
+    for p in [
+        *REPO.glob("models/samil/manifest.json"),
+        *REPO.glob("benchmarks/results/runs/*/seed*/checkpoint*/manifest.json"),
+    ]
+)
+
+
+@pytest.mark.parametrize("path", COMMITTED, ids=str)
+def test_every_committed_checkpoint_loads(path):
+    """What the reports were measured on still loads at this commit (a manifest edited after
+    training, with a key the loader does not know, once made one unloadable)."""
+    agent, manifest = SamilAgent.load(REPO / path)
+    assert manifest.format_version == FORMAT_VERSION
+    assert agent.cfg == ModelConfig.from_dict(manifest.model_config)
