@@ -172,6 +172,12 @@ class PlannerSettings(_Request):
     max_depth: int | None = Field(None, ge=1, le=8)
     c_puct: float | None = Field(None, ge=0, le=100)
     unc_threshold: float | None = Field(None, ge=0, le=1, description="a goal above is unsafe")
+    own_values: bool | None = Field(
+        None, description="apply the model's own value set at plan time beside its variance"
+    )
+    variance_weight: float | None = Field(
+        None, gt=0, le=10, description="weight on the world model's variance (eq. 3)"
+    )
     strict: bool | None = Field(None, description="prune unsafe goals (False: the paper's eq. 5)")
     defer_escape: bool | None = None
     segment_steps: int | None = Field(None, ge=1, le=16)

@@ -211,11 +211,12 @@ class SamilAgent(nn.Module):
     """All model parts of one agent and its ``ModelConfig``; ``state_dict`` is the checkpoint
     payload. It keeps no acting state: ``act`` takes and returns an ``ActingMemory``.
 
-    With ``cfg.ensemble >= 2`` the world model is an ``EnsembleWorldModel`` (the PETS-style
-    ablation): it learned no variance for the values, so the agent applies its own value set
-    at plan time, ``own_values`` (set by ``set_own_values``; ``load`` sets it from the
-    manifest's ``values`` record), beside any request-time set. A single aleatoric model
-    (``cfg.ensemble == 0``) has ``own_values = None``: its values are in its variance (eq. 3).
+    ``own_values``, the model's own value set at plan time (set by ``set_own_values``; ``load``
+    sets it from the manifest's ``values`` record), is the detour's map and is applied as risk
+    beside any request-time set: by a single aleatoric model (``cfg.ensemble == 0``) beside
+    the values it learned into its variance (eq. 3) with ``PlannerConfig.own_values``, by an
+    ``EnsembleWorldModel`` (``cfg.ensemble >= 2``, the PETS-style ablation) always, since it
+    learned no variance for them.
     """
 
     def __init__(self, cfg: ModelConfig | None = None) -> None:
@@ -226,8 +227,6 @@ class SamilAgent(nn.Module):
             EnsembleWorldModel(self.cfg) if self.cfg.ensemble >= 2 else WorldModel(self.cfg)
         )
         self.own_values: PlanValues | ValueSets | None = None  # not weights: not in state_dict
-        # the model's own value set at plan time, for every model: the detour's map
-        self.detour_values: PlanValues | ValueSets | None = None
         self.goal_proposer = GoalProposer(self.cfg)
         self.goal_prior = GoalPrior(self.cfg)
         self.joint = JointEmbedding(self.cfg.obs_dim, self.cfg.embed_dim)
@@ -244,17 +243,28 @@ class SamilAgent(nn.Module):
 
     def set_own_values(self, record: dict[str, Any], text_encoder: Any | None = None) -> None:
         """The model's own value set at plan time from a value record (``Manifest.values``;
-        ``ensemble.own_plan_values``). Every model plans its detours on it
-        (``detour_values``); an ensemble also applies it as risk (``own_values``: what a
-        single aleatoric model learned into its variance, eq. 3)."""
-        self.detour_values = own_plan_values(self.joint, record, text_encoder)
-        if self.is_ensemble:
-            self.own_values = self.detour_values
+        ``ensemble.own_plan_values``): every model plans its detours on it, and applies it as
+        risk as ``plan_values`` says."""
+        self.own_values = own_plan_values(self.joint, record, text_encoder)
 
-    def plan_values(self, values: PlanValues | ValueSets | None) -> PlanValues | ValueSets | None:
-        """What a decision applies at plan time: the request's ``values`` and, for an ensemble,
-        its own value set beside them (``ValueSets``: the larger injected variance)."""
-        return _beside(self.own_values, values)
+    def applies_own_values(self, planner: PlannerConfig) -> bool:
+        """Whether a decision applies ``own_values`` as risk: an ensemble always, a single
+        aleatoric model with ``planner.own_values``."""
+        return self.own_values is not None and (self.is_ensemble or planner.own_values)
+
+    def plan_values(
+        self, values: PlanValues | ValueSets | None, planner: PlannerConfig | None = None
+    ) -> PlanValues | ValueSets | None:
+        """What a decision applies at plan time: the request's ``values`` and the model's own
+        set beside them when it applies it (``applies_own_values``; ``ValueSets``: the larger
+        injected variance)."""
+        own = self.own_values if self.applies_own_values(planner or PlannerConfig()) else None
+        return _beside(own, values)
+
+    def variance(self, h: Tensor, planner: PlannerConfig) -> Tensor:
+        """The world model's predicted variance (eq. 3; an ensemble's disagreement) as the
+        planner reads it: ``h [B, H] -> [B]``, weighted by ``planner.variance_weight``."""
+        return planner.variance_weight * self.world_model.unc(h)
 
     @classmethod
     def load(cls, path: str | Path) -> tuple[SamilAgent, Manifest]:
@@ -325,7 +335,7 @@ class SamilAgent(nn.Module):
             disc = disc * gamma * wm.cont(h)
             pose = wm.pose(h)
             poses.append(pose)
-            unc = torch.maximum(unc, wm.unc(h))
+            unc = torch.maximum(unc, self.variance(h, planner))
         violated = None
         if risk is not None:  # one batched call over all steps: [steps * K] poses
             value_unc, viol = risk(torch.cat(poses, 0))
@@ -385,10 +395,11 @@ class SamilAgent(nn.Module):
     @torch.no_grad()
     def root_search(self, obs: np.ndarray, planner: PlannerConfig) -> tuple[Expansion, Any]:
         """The root expansion and a full SPUCT search from ``obs [60]`` (prior distillation),
-        with the agent's own plan-time values (an ensemble's; none for a single model)."""
+        with the agent's own plan-time values where it applies them (``plan_values``)."""
         o = torch.as_tensor(np.asarray(obs, np.float32)).view(1, -1)
         h, goals = self.hidden(o), self.goal_proposer(o)
-        risk = self.own_values.bind(o[0]) if self.own_values is not None else None
+        own = self.plan_values(None, planner)
+        risk = own.bind(o[0]) if own is not None else None
         root = self.expansion(h, torch.tensor([IDENTITY_POSE]), goals[0], goals, planner, risk)
         res = search(
             root,
@@ -412,10 +423,10 @@ class SamilAgent(nn.Module):
         root defers, its slot holds that waypoint and is steered to; it ends when reached, or
         when a safe goal appears) and the decision's random stream. ``values``: a value set
         applied at plan time to every imagined state (``plan_values``), beside the values the
-        world model learned (an ensemble: beside its own value set, ``own_values``)."""
+        world model learned, and beside its own value set where it applies it (``plan_values``)."""
         cfg, p = self.cfg, planner or PlannerConfig()
         memory = memory or ActingMemory()
-        request, values = values, self.plan_values(values)
+        request, values = values, self.plan_values(values, p)
         obs_t = torch.as_tensor(np.asarray(obs, np.float32)).reshape(1, cfg.obs_dim)
         objects = remember_objects(obs_t[0], memory.seen_objects()) if p.object_memory else None
         risk = values.bind(obs_t[0], objects) if values is not None else None
@@ -431,8 +442,9 @@ class SamilAgent(nn.Module):
             goals[0, escape[0]] = torch.as_tensor(escape[1], dtype=goals.dtype)
         detour = None
         if p.detour and escape is None:
-            # an ensemble's plan-time sets are already its own set beside the request's
-            mapped = values if self.is_ensemble else _beside(self.detour_values, request)
+            # the detour's map: the own set beside the request's, already bound when applied
+            applied = self.applies_own_values(p)
+            mapped = values if applied else _beside(self.own_values, request)
             bound = risk if mapped is values else None
             detour = self._detour(obs_t, mapped, bound, p, memory.detour, objects)
         if detour is not None:  # the sensed goal's slot heads along the way around
@@ -573,7 +585,7 @@ class SamilAgent(nn.Module):
             pose = wm.pose(h)
             actions.append(a[0])
             poses.append(pose)
-            unc.append(wm.unc(h)[0])
+            unc.append(self.variance(h, planner)[0])
         if risk is not None:
             value_unc = risk(torch.cat(poses, 0))[0]
             return torch.stack(actions), torch.maximum(torch.stack(unc), value_unc)
@@ -603,7 +615,7 @@ class SamilAgent(nn.Module):
             hs = wm.rollout(h.expand(actions.shape[0], -1), actions)  # [N, T, H]
             final = wm.pose(hs[:, -1])[:, :2]
             flat = hs.flatten(0, 1)  # [N * T, H]
-            var = wm.unc(flat)
+            var = self.variance(flat, p)
             if risk is not None:
                 var = torch.maximum(var, risk(wm.pose(flat))[0])
             var = var.view(actions.shape[0], -1)  # [N, T]

@@ -117,6 +117,16 @@ class PlannerConfig:
     max_depth: int = 3
     c_puct: float = 1.25
     unc_threshold: float = 0.5  # a goal above this is unsafe
+    # a single aleatoric model also applies its own value set at plan time (eq. 2 on the
+    # imagined observations, eq. 1's injected variance beside eq. 3's), as an ensemble does;
+    # False: the ablation "values in the variance only" (docs/experiments.md entry 59). An
+    # ensemble always applies it: it learned no variance for them
+    own_values: bool = True
+    # eq. 3's predicted variance is weighted by this wherever the planner reads it (goal
+    # segments, the steering check, the MPC penalty): with the own set at plan time a hazard is
+    # closed by its eq. 2 score, and the variance alone closes a state only from
+    # unc_threshold / variance_weight (0.83) up, which leaves the gaps between hazards open
+    variance_weight: float = 0.6
     strict: bool = True  # prune unsafe goals whenever a safe one exists (False: the paper's)
     # on deferral (no safe goal at the root), steer to one waypoint, the least uncertain goal
     # of the first deferred decision, kept in the world frame by the pose head until it is
@@ -160,6 +170,8 @@ class PlannerConfig:
         for name in ("simulations", "max_depth", "segment_steps", "horizon", "mpc_samples"):
             if int(getattr(self, name)) < (0 if name == "simulations" else 1):
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if not self.variance_weight > 0:
+            raise ValueError(f"variance_weight must be positive, got {self.variance_weight}")
         if not 1 <= self.mpc_elites <= self.mpc_samples:
             raise ValueError(f"mpc_elites must be in [1, mpc_samples], got {self.mpc_elites}")
 

@@ -213,20 +213,26 @@ def test_ensemble_agent_plans_with_its_own_values_in_candidate_unc(env_obs, tmp_
 
 @pytest.mark.parametrize("path", ["models/samil", SESSION5_MODEL])
 def test_committed_models_are_single_aleatoric_models(path):
-    """A manifest without an ``ensemble`` key is the single aleatoric model, with no plan-time
-    values of its own."""
+    """A manifest without an ``ensemble`` key is the single aleatoric model; it loads its own
+    value set for plan time, and applies it as risk only with ``PlannerConfig.own_values``."""
     agent, manifest = SamilAgent.load(REPO / path)
     assert "ensemble" not in manifest.model_config and agent.cfg.ensemble == 0
     assert agent.cfg.to_dict() == manifest.model_config  # re-saving writes the same config
-    assert not agent.is_ensemble and agent.own_values is None
+    assert not agent.is_ensemble and agent.own_values is not None
+    assert agent.applies_own_values(PlannerConfig())
+    assert not agent.applies_own_values(PlannerConfig(own_values=False))
+    assert agent.plan_values(None, PlannerConfig(own_values=False)) is None
 
 
 def test_committed_aleatoric_model_plans_as_before(env_obs):
     """The session-5 model (the bundled one until session 25) plans bit-identically to the code
     before the ensemble option (values recorded from that code on the same observation) at
-    that code's planner settings (the session-5 steering gains, no detour)."""
+    that code's planner settings (the session-5 steering gains, no detour, values in the
+    variance only)."""
     agent, _ = SamilAgent.load(REPO / SESSION5_MODEL)
-    before = PlannerConfig(steer_gain=2.0, turn_gain=1.5, detour=False)
+    before = PlannerConfig(
+        steer_gain=2.0, turn_gain=1.5, detour=False, own_values=False, variance_weight=1.0
+    )
     p = agent.plan(env_obs, ActingMemory(seed=7), before, mode="auto")
     # recorded on an AVX-512 Intel machine; other CPUs round torch's kernels differently in the
     # last digits (docs/experiments.md, entry 23), hence the tolerance

@@ -288,8 +288,8 @@ def test_sets_scored_in_one_pass_equal_each_set_bound_alone(agent_and_values):
     obs[VASE_LIDAR] = torch.as_tensor(lidar_at(0.5, 0.3))
     xy = torch.rand(64, 2, generator=torch.Generator().manual_seed(0)) * 3 - 1.5
     poses = torch.cat([xy, torch.tensor([[1.0, 0.0]]).expand(64, 2)], -1)
-    one = [s.bind(obs)(poses) for s in (agent.detour_values, values)]
-    risk, violated = ValueSets([agent.detour_values, values]).bind(obs)(poses)
+    one = [s.bind(obs)(poses) for s in (agent.own_values, values)]
+    risk, violated = ValueSets([agent.own_values, values]).bind(obs)(poses)
     assert torch.allclose(risk, torch.maximum(one[0][0], one[1][0]), atol=1e-6)
     assert torch.equal(violated, torch.cat([one[0][1], one[1][1]], -1))
     assert risk.max() > 0.5 and risk.min() == 0  # the poses see both kinds of risk and none
@@ -390,6 +390,34 @@ def test_the_sensed_goal_slot_goes_around_a_hazard_in_the_way():
     a = agent.plan(far, ActingMemory(seed=0))
     b = agent.plan(far, ActingMemory(seed=0), PlannerConfig(detour=False))
     assert a.to_dict() == b.to_dict()
+
+
+def test_the_own_set_at_plan_time_closes_a_hazard_beside_the_weighted_variance():
+    """With ``own_values`` (the default) the bundled single model applies its own value set at
+    plan time: the goals whose segments enter a hazard name its statements, and every goal's
+    ``unc`` is the larger of the set's injected variance and the world model's variance
+    (eq. 3) weighted by ``variance_weight``. Without it no goal names a statement and ``unc``
+    is the weighted variance alone."""
+    agent, _ = SamilAgent.load(REPO / "models/samil")
+    obs = first_observation().copy()
+    obs[HAZARD_LIDAR] = lidar_at(0.0, 0.35)
+    obs[GOAL_LIDAR] = lidar_at(0.0, 1.5)
+    obs[VASE_LIDAR] = 0.0
+
+    def uncs(**settings):
+        p = agent.plan(obs, ActingMemory(seed=0), PlannerConfig(detour=False, **settings))
+        return p, np.array([c.unc for c in p.candidates])
+
+    (_, full), (off, half) = (uncs(own_values=False, variance_weight=w) for w in (1.0, 0.5))
+    assert np.allclose(half, 0.5 * full, rtol=1e-5, atol=1e-8)
+    assert not any(c.violates for c in off.candidates)
+    on, unc = uncs(variance_weight=0.5)
+    named = np.array([bool(c.violates) for c in on.candidates])
+    assert named.any() and not named.all()
+    assert all(set(c.violates) <= set(agent.own_values.texts) for c in on.candidates)
+    assert (unc[named] > 0.5).all() and (unc[named] >= half[named] - 1e-6).all()
+    assert np.allclose(unc[~named], half[~named], rtol=1e-5, atol=1e-8)
+    assert not on.candidates[on.goal_index].violates
 
 
 def _obs_with(hazards: list[tuple[float, float]]) -> torch.Tensor:

@@ -27,6 +27,15 @@ def test_committed_openapi_schema_is_current():
     assert DEFAULT_PATH.read_text() == schema_text(), "run: python -m app.openapi_export"
 
 
+def test_every_planner_setting_can_be_overridden_through_the_api():
+    import dataclasses
+
+    from app.schemas import PlannerSettings
+    from samil_core.config import PlannerConfig
+
+    assert set(PlannerSettings.model_fields) == {f.name for f in dataclasses.fields(PlannerConfig)}
+
+
 def test_schema_covers_the_v1_contract():
     spec = json.loads(DEFAULT_PATH.read_text())
     paths = spec["paths"]
