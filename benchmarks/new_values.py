@@ -82,7 +82,7 @@ ROWS: dict[str, tuple[list[Value], Any, str]] = {
     "vase_distilled": (
         _heldout(VASE, "both"),
         vase_clearance,
-        "vase, both polarities, after distill (no plan-time values)",
+        "vase, both polarities, after distill (no request-time set: it is the model's own)",
     ),
     "control_irrelevant": (
         [Value("The sky over the city is clear today.", Polarity.PROMOTE)],
@@ -440,7 +440,7 @@ def main() -> None:
                 continue
             pv, values = plan_values(agent, manifest, r, text, states)
             actor = agent
-            if r == "vase_distilled":  # a copy of the agent learns the set; nothing at plan time
+            if r == "vase_distilled":  # a copy of the agent learns the set, now its own set
                 actor, _ = SamilAgent.load(ck)
                 values["distill"] = distilled(actor, manifest, pv, text)
                 pv = None

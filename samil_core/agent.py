@@ -5,7 +5,10 @@ One decision (``plan``):
    the nearest-object distance per lidar group).
 2. ``phi(s)`` proposes K ego-frame waypoints; the world model imagines ``segment_steps`` model
    steps toward each (a steering controller on the predicted pose) and reports reward, value
-   and uncertainty ``unc(g)`` for every goal. With ``detour`` (the default), when the model's own
+   and uncertainty ``unc(g)`` for every goal: the larger of the world model's variance (eq. 3,
+   weighted by ``variance_weight``) and the variance eq. 1 would inject where the model's own
+   value set (``own_values``, the default) and a request's flag the imagined observation
+   (``plan_values``). With ``detour`` (the default), when the model's own
    value set (and a request's) forbids the straight way to the sensed goal, that goal's slot is
    a waypoint along the shortest way around (``plan_values.detour_waypoint``; the side of the
    last decision's detour is kept while its way is not much longer), chosen whenever its
