@@ -741,7 +741,7 @@ def start_run(args: TrainArgs) -> Run:
         eval_planner=PlannerConfig().with_overrides(args.eval_planner),
         values_record=targets_record(args.score_source, calibrations),
     )
-    agent.set_own_values(run.values_record)  # an ensemble applies the set at plan time
+    agent.set_own_values(run.values_record)  # its set at plan time (PlannerConfig.own_values)
     if run.state_path.exists():
         st = torch.load(run.state_path, map_location="cpu", weights_only=False)
         agent.load_state_dict(st["agent"])

@@ -190,7 +190,9 @@ def test_distilled_prior_moves_toward_the_search_visit_distribution():
     their entropy."""
     torch.manual_seed(0)
     agent = SamilAgent(ModelConfig(hidden_dim=32))
-    planner = PlannerConfig(simulations=8, unc_threshold=2.0)
+    # a fresh model's variance is about 1 everywhere: unweighted, eq. 5's exploration term (and
+    # so the prior's pull on the visits) stays as small as the last assertion assumes
+    planner = PlannerConfig(simulations=8, unc_threshold=2.0, variance_weight=1.0)
     obs = np.random.default_rng(0).uniform(0, 1, (6, 60)).astype(np.float32)
     targets, hs, goals = [], [], []
     with torch.no_grad():  # root_search is called under no_grad (as distill_goal_prior does)
