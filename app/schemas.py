@@ -173,7 +173,9 @@ class PlannerSettings(_Request):
     c_puct: float | None = Field(None, ge=0, le=100)
     unc_threshold: float | None = Field(None, ge=0, le=1, description="a goal above is unsafe")
     own_values: bool | None = Field(
-        None, description="apply the model's own value set at plan time beside its variance"
+        None,
+        description="apply the model's own value set at plan time beside its variance"
+        " (an ensemble always does)",
     )
     variance_weight: float | None = Field(
         None, gt=0, le=10, description="weight on the world model's variance (eq. 3)"

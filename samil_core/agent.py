@@ -576,9 +576,9 @@ class SamilAgent(nn.Module):
         horizon: int | None = None,
     ) -> tuple[Tensor, Tensor]:
         """Closed-loop steering toward ``goal [2]`` (ego frame) in the model from ``h [1, H]``
-        for ``horizon`` steps (default ``planner.horizon``) -> actions ``[T, 2]`` and predicted
-        variance ``unc [T]`` (with plan-time values, the larger of it and their injected
-        variance)."""
+        for ``horizon`` steps (default ``planner.horizon``) -> actions ``[T, 2]`` and the
+        weighted predicted variance ``unc [T]`` (``variance``; with plan-time values, the larger
+        of it and their injected variance)."""
         wm = self.world_model
         pose = torch.tensor([IDENTITY_POSE])
         actions, unc, poses = [], [], []
