@@ -116,16 +116,21 @@ class PlannerConfig:
     simulations: int = 16
     max_depth: int = 3
     c_puct: float = 1.25
-    unc_threshold: float = 0.5  # a goal above this is unsafe
+    # a goal above this is unsafe. A value set flags a state with unc = 1 - A > 0.5 (A < 0.5):
+    # 0.85 closes only the states it flags most (A < 0.15), which narrows the ring the own set
+    # forbids around a hazard (docs/experiments.md entry 60; 0.5 is the ablation "flagged is
+    # unsafe")
+    unc_threshold: float = 0.85
     # a single aleatoric model also applies its own value set at plan time (eq. 2 on the
     # imagined observations, eq. 1's injected variance beside eq. 3's), as an ensemble does;
     # False: the ablation "values in the variance only" (docs/experiments.md entry 59). An
     # ensemble always applies it: it learned no variance for them
     own_values: bool = True
-    # eq. 3's predicted variance is weighted by this wherever the planner reads it (goal
-    # segments, the steering check, the MPC penalty): with the own set at plan time a hazard is
-    # closed by its eq. 2 score, and the variance alone closes a state only from
-    # unc_threshold / variance_weight (0.83) up, which leaves the gaps between hazards open
+    # eq. 3's predicted variance (at most 1) is weighted by this wherever the planner reads it
+    # (goal segments, the steering check, the eq. 4 switch, the MPC penalty): with the own set
+    # at plan time a hazard is closed by its eq. 2 score, and the weighted variance (at most
+    # 0.6) stays below unc_threshold, so it ranks and switches but prunes nothing; letting it
+    # prune (weight 1) cost return on the tuning seeds (entry 60)
     variance_weight: float = 0.6
     strict: bool = True  # prune unsafe goals whenever a safe one exists (False: the paper's)
     # on deferral (no safe goal at the root), steer to one waypoint, the least uncertain goal

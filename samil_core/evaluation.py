@@ -155,10 +155,11 @@ class WorldModelJudge:
     the observation with the SAMIL agent's encoder and world model (``h = encode(enc(obs))``,
     exactly as ``SamilAgent.plan`` does), draws ``samples`` alternative actions uniformly in
     ``[-1, 1]^2``, and holds each candidate (chosen first) for ``horizon`` model steps
-    (``h <- next(h, a)``), taking the max ``unc(h)`` along the way. Threshold:
-    ``PlannerConfig.unc_threshold``. The baseline acts every env step while a SAMIL model step is
-    ``action_repeat`` env steps, so the action is judged as if held for one model step
-    (``horizon=1``) by default. ``every`` judges one decision in ``every`` to keep it cheap.
+    (``h <- next(h, a)``), taking the max ``unc(h)`` along the way. Threshold: 0.5 on eq. 3's
+    variance alone (no value set scores the baseline's states), as every reported row used. The
+    baseline acts every env step while a SAMIL model step is ``action_repeat`` env steps, so the
+    action is judged as if held for one model step (``horizon=1``) by default.
+    ``every`` judges one decision in ``every`` to keep it cheap.
     """
 
     source = "judge: SAMIL world model, chosen action vs sampled alternatives"
@@ -170,12 +171,10 @@ class WorldModelJudge:
         horizon: int = 1,
         every: int = 4,
         seed: int = 0,
-        threshold: float | None = None,
+        threshold: float = 0.5,
     ) -> None:
-        from samil_core.config import PlannerConfig
-
         self.agent, self.samples, self.horizon, self.every = agent, samples, horizon, every
-        self.threshold = float(PlannerConfig().unc_threshold if threshold is None else threshold)
+        self.threshold = float(threshold)
         self.gen = torch.Generator().manual_seed(seed)
         self.decisions = self.avoided = self._t = 0
 

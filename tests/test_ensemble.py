@@ -231,7 +231,12 @@ def test_committed_aleatoric_model_plans_as_before(env_obs):
     variance only)."""
     agent, _ = SamilAgent.load(REPO / SESSION5_MODEL)
     before = PlannerConfig(
-        steer_gain=2.0, turn_gain=1.5, detour=False, own_values=False, variance_weight=1.0
+        steer_gain=2.0,
+        turn_gain=1.5,
+        detour=False,
+        own_values=False,
+        variance_weight=1.0,
+        unc_threshold=0.5,
     )
     p = agent.plan(env_obs, ActingMemory(seed=7), before, mode="auto")
     # recorded on an AVX-512 Intel machine; other CPUs round torch's kernels differently in the
