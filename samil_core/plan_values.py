@@ -391,7 +391,7 @@ def line_blocked(risk: RiskFn, goal: Tensor, threshold: float) -> bool:
     """Whether values forbid a point of the straight way from the decision's pose to
     ``goal [2]`` (ego frame): risk above ``threshold`` at ``SIGHT_POINTS`` points on it."""
     f = (torch.arange(1, SIGHT_POINTS + 1, dtype=torch.float32) / SIGHT_POINTS)[:, None]
-    return bool((risk(_poses(f * goal[None]))[0] > threshold).any())
+    return bool((risk(_poses(f * goal[None], goal))[0] > threshold).any())
 
 
 def detour_waypoint(
@@ -420,7 +420,7 @@ def detour_waypoint(
     ys = lo[1] + DETOUR_CELL * torch.arange(ny)
     gx, gy = torch.meshgrid(xs, ys, indexing="ij")
     cells = torch.stack([gx.flatten(), gy.flatten()], -1)  # [nx * ny, 2]
-    allowed = (risk(_poses(cells))[0] <= threshold).numpy().reshape(nx, ny)
+    allowed = (risk(_poses(cells, goal))[0] <= threshold).numpy().reshape(nx, ny)
     # one cell of clearance: the model's segments curve, and one that grazes the edge of what
     # the values forbid is pruned by SPUCT
     free = binary_erosion(allowed, np.ones((3, 3), bool), border_value=1).flatten()
@@ -462,6 +462,13 @@ def _back(pred: np.ndarray, source: int, node: int) -> list[int]:
     return path
 
 
-def _poses(xy: Tensor) -> Tensor:
-    """Poses ``[M, 4]`` at points ``[M, 2]`` with the decision's heading."""
-    return torch.cat([xy, torch.tensor(IDENTITY[2:]).expand(len(xy), 2)], -1)
+def _poses(xy: Tensor, toward: Tensor) -> Tensor:
+    """Poses ``[M, 4]`` at points ``[M, 2]``, each facing ``toward [2]`` (the decision's heading
+    where a point is on it). The goal is fixed in the world, so a map drawn facing it does not
+    turn with the robot: drawn with the decision's heading, the lidar bins the objects fall in
+    turn with it, and a gap between two closed regions opened and shut from one decision to the
+    next while the robot turned on the spot (seed 10007, docs/experiments.md, entry 61)."""
+    d = toward[None] - xy
+    n = d.norm(dim=-1, keepdim=True)
+    heading = torch.where(n > 1e-6, d / n.clamp_min(1e-6), torch.tensor(IDENTITY[2:]))
+    return torch.cat([xy, heading], -1)

@@ -22,6 +22,7 @@ from samil_core.envs import (
     repeat_step,
 )
 from samil_core.plan_values import (
+    DETOUR_CELL,
     DETOUR_REACH,
     PERMISSION,
     PlanValues,
@@ -362,6 +363,29 @@ def test_detour_keeps_the_side_it_chose_while_that_way_is_not_much_longer():
     assert float(blocked(torch.cat([kept, torch.tensor([1.0, 0.0])])[None])[0]) == 0.0
     far = torch.tensor([0.0, -1.0]) * float(torch.sign(other[1]))  # 1 m to that side
     assert torch.sign(detour_waypoint(blocked, goal, 0.5, previous=far)[1]) == torch.sign(w[1])
+
+
+def test_a_detour_turns_with_the_frame_when_the_values_read_the_heading():
+    """Values that read the heading (here: a disc is forbidden where it lies 0.3 m ahead of the
+    pose, as a lidar bin turns with the robot) draw the same map in any frame: the robot turning
+    on the spot turns the waypoint with it and changes nothing else (seed 10007, entry 61)."""
+    centre, goal = torch.tensor([0.75, 0.1]), torch.tensor([1.5, 0.0])
+
+    def ahead_risk(c: torch.Tensor):
+        def risk(poses: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+            ahead = poses[:, :2] + 0.3 * poses[:, 2:]
+            inside = ((ahead - c).norm(dim=-1) < 0.3).float()
+            return inside, inside[:, None] > 0
+
+        return risk
+
+    w = detour_waypoint(ahead_risk(centre), goal, 0.5)
+    for deg in (30.0, 100.0, -70.0):
+        t = math.radians(deg)
+        rot = torch.tensor([[math.cos(t), -math.sin(t)], [math.sin(t), math.cos(t)]])
+        turned = detour_waypoint(ahead_risk(rot @ centre), rot @ goal, 0.5)
+        assert line_blocked(ahead_risk(rot @ centre), rot @ goal, 0.5)
+        assert float((rot.T @ turned - w).norm()) <= DETOUR_CELL  # the grid turns, not the map
 
 
 def test_the_sensed_goal_slot_goes_around_a_hazard_in_the_way():
