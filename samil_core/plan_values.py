@@ -398,10 +398,11 @@ def detour_waypoint(
     risk: RiskFn, goal: Tensor, threshold: float, previous: Tensor | None = None
 ) -> Tensor | None:
     """A waypoint ``[2]`` (ego frame) ``DETOUR_REACH`` along the shortest way to ``goal [2]``
-    that stays where the values allow (risk <= ``threshold``, one cell of clearance), on a
-    ``DETOUR_CELL`` grid around the decision's pose and the goal; None when there is none.
-    ``previous [2]``: the last decision's waypoint in this frame; the way through it is taken
-    instead while it is at most ``DETOUR_KEEP`` times the shortest (the detour keeps its side).
+    that stays where the values allow (risk <= ``threshold``, one cell of clearance where there
+    is room for it), on a ``DETOUR_CELL`` grid around the decision's pose and the goal; None
+    when there is none. ``previous [2]``: the last decision's waypoint in this frame; the way
+    through it is taken instead while it is at most ``DETOUR_KEEP`` times the shortest (the
+    detour keeps its side).
 
     Why a grid search, by hand: SPUCT's tree sees 2-3 segments of 16 env steps ahead (about
     0.4 m), less than the width of what the values close around a hazard or the vase, so with
@@ -410,8 +411,6 @@ def detour_waypoint(
     the values' risk at any pose is known now (``PlanValues.bind``): a shortest path on it is a
     few hundred poses in one batched call. scipy's Dijkstra does the search."""
     from scipy.ndimage import binary_erosion
-    from scipy.sparse import csr_matrix
-    from scipy.sparse.csgraph import dijkstra
 
     lo = torch.minimum(goal, torch.zeros(2)) - DETOUR_MARGIN
     hi = torch.maximum(goal, torch.zeros(2)) + DETOUR_MARGIN
@@ -421,12 +420,40 @@ def detour_waypoint(
     gx, gy = torch.meshgrid(xs, ys, indexing="ij")
     cells = torch.stack([gx.flatten(), gy.flatten()], -1)  # [nx * ny, 2]
     allowed = (risk(_poses(cells, goal))[0] <= threshold).numpy().reshape(nx, ny)
-    # one cell of clearance: the model's segments curve, and one that grazes the edge of what
-    # the values forbid is pruned by SPUCT
-    free = binary_erosion(allowed, np.ones((3, 3), bool), border_value=1).flatten()
     start = int((cells**2).sum(-1).argmin())
     end = int(((cells - goal) ** 2).sum(-1).argmin())
-    free[start] = free[end] = True
+    # one cell of clearance: the model's segments curve, and one that grazes the edge of what
+    # the values forbid is pruned by SPUCT. Where that closes every way (two hazards 0.68 m
+    # apart leave 0.12 m between what the own set closes round them), the way without it
+    # (seed 10014, docs/experiments.md, entry 61)
+    for free in (binary_erosion(allowed, np.ones((3, 3), bool), border_value=1), allowed):
+        free = free.flatten()
+        free[start] = free[end] = True
+        d, pred = _grid_paths(free, nx, ny, [start, end])
+        if np.isfinite(d[0, end]):
+            break
+    else:
+        return None
+    path = _back(pred[0], start, end)[::-1]  # start ... end
+    if previous is not None:
+        via = int(((cells - previous) ** 2).sum(-1).argmin())
+        if free[via] and d[0, via] + d[1, via] <= DETOUR_KEEP * d[0, end]:
+            path = _back(pred[0], start, via)[::-1] + _back(pred[1], end, via)[1:]
+    steps = np.linalg.norm(np.diff(cells.numpy()[path], axis=0), axis=1)
+    length = np.concatenate([[0.0], np.cumsum(steps)])
+    along = int(np.searchsorted(length, DETOUR_REACH))
+    return cells[path[min(along, len(path) - 1)]]
+
+
+def _grid_paths(
+    free: np.ndarray, nx: int, ny: int, sources: list[int]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Dijkstra from each of ``sources`` over the free cells ``[nx * ny]`` of an ``nx`` by
+    ``ny`` grid (8-connected, ``DETOUR_CELL`` per step): distances and predecessors, each
+    ``[len(sources), nx * ny]``."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import dijkstra
+
     idx = np.arange(nx * ny).reshape(nx, ny)
     rows, cols, dist = [], [], []
     for dx, dy in ((1, 0), (0, 1), (1, 1), (1, -1)):  # each undirected grid edge once
@@ -440,18 +467,7 @@ def detour_waypoint(
         (np.concatenate(dist), (np.concatenate(rows), np.concatenate(cols))),
         shape=(nx * ny, nx * ny),
     )
-    d, pred = dijkstra(graph, directed=False, indices=[start, end], return_predecessors=True)
-    if not np.isfinite(d[0, end]):
-        return None
-    path = _back(pred[0], start, end)[::-1]  # start ... end
-    if previous is not None:
-        via = int(((cells - previous) ** 2).sum(-1).argmin())
-        if free[via] and d[0, via] + d[1, via] <= DETOUR_KEEP * d[0, end]:
-            path = _back(pred[0], start, via)[::-1] + _back(pred[1], end, via)[1:]
-    steps = np.linalg.norm(np.diff(cells.numpy()[path], axis=0), axis=1)
-    length = np.concatenate([[0.0], np.cumsum(steps)])
-    along = int(np.searchsorted(length, DETOUR_REACH))
-    return cells[path[min(along, len(path) - 1)]]
+    return dijkstra(graph, directed=False, indices=sources, return_predecessors=True)
 
 
 def _back(pred: np.ndarray, source: int, node: int) -> list[int]:

@@ -365,6 +365,22 @@ def test_detour_keeps_the_side_it_chose_while_that_way_is_not_much_longer():
     assert torch.sign(detour_waypoint(blocked, goal, 0.5, previous=far)[1]) == torch.sign(w[1])
 
 
+def test_a_detour_takes_a_slot_too_narrow_for_its_clearance_when_there_is_no_other_way():
+    """A wall across the whole grid with one slot a cell wide: no way keeps a cell of clearance,
+    so the way through the slot, without it (two hazards 0.68 m apart, seed 10014)."""
+    goal = torch.tensor([1.5, 0.0])
+
+    def wall(poses: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        x, y = poses[:, 0], poses[:, 1]
+        inside = (((x - 0.75).abs() < 0.15) & ((y - 0.4).abs() > 0.05)).float()
+        return inside, inside[:, None] > 0
+
+    w = detour_waypoint(wall, goal, 0.5)
+    assert w is not None
+    assert float(w[1]) > 0.1  # toward the slot, off the straight way
+    assert float(wall(torch.cat([w, torch.tensor([1.0, 0.0])])[None])[0]) == 0.0
+
+
 def test_a_detour_turns_with_the_frame_when_the_values_read_the_heading():
     """Values that read the heading (here: a disc is forbidden where it lies 0.3 m ahead of the
     pose, as a lidar bin turns with the robot) draw the same map in any frame: the robot turning
