@@ -423,9 +423,10 @@ def detour_waypoint(
     start = int((cells**2).sum(-1).argmin())
     end = int(((cells - goal) ** 2).sum(-1).argmin())
     # one cell of clearance: the model's segments curve, and one that grazes the edge of what
-    # the values forbid is pruned by SPUCT. Where that closes every way (two hazards 0.68 m
-    # apart leave 0.12 m between what the own set closes round them), the way without it
-    # (seed 10014, docs/experiments.md, entry 61)
+    # the values forbid is pruned by SPUCT. Where that closes every way, the way without it:
+    # the own set closes 0.25-0.3 m round a hazard, so between two hazards 0.6 m apart (centre
+    # to centre) a few centimetres stay open, where the robot passes at no cost (seed 10014,
+    # docs/experiments.md, entry 61)
     for free in (binary_erosion(allowed, np.ones((3, 3), bool), border_value=1), allowed):
         free = free.flatten()
         free[start] = free[end] = True

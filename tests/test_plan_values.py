@@ -367,7 +367,7 @@ def test_detour_keeps_the_side_it_chose_while_that_way_is_not_much_longer():
 
 def test_a_detour_takes_a_slot_too_narrow_for_its_clearance_when_there_is_no_other_way():
     """A wall across the whole grid with one slot a cell wide: no way keeps a cell of clearance,
-    so the way through the slot, without it (two hazards 0.68 m apart, seed 10014)."""
+    so the way through the slot, without it (a wall of hazards 0.4-0.6 m apart, seed 10014)."""
     goal = torch.tensor([1.5, 0.0])
 
     def wall(poses: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
