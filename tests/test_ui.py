@@ -161,7 +161,10 @@ def test_dashboard_end_to_end(ui_service, api, page):
     rec_a = api.get(f"/v1/jobs/{job_a}/episodes/10000").json()
     rec_b = api.get(f"/v1/jobs/{job_b}/episodes/10000").json()
     assert rec_a["decisions"] == rec_b["decisions"] == 30
-    assert rec_b["statements"] == [text]
+    # the request's statement, and those of the model's own set (also applied at plan time) that
+    # a candidate's imagined states violated
+    own = {v["text"] for v in api.get("/v1/values", params={"value_set": "default"}).json()}
+    assert rec_b["statements"][0] == text and set(rec_b["statements"][1:]) <= own
 
     # -- the replay, opened from the job page, stepped through with buttons and the keyboard
     page.click("#job-episodes a >> nth=0")
