@@ -259,6 +259,9 @@ def test_bad_input_is_a_clear_4xx(http):
     assert "value set" in bad(http, "/v1/plan", {"observation": obs60(), "value_set": "x"}, 404)
     bad(http, "/v1/plan", b"{not json")
     bad(http, "/v1/plan", {"observation": obs60(), "simulations": 10**6})
+    # the query's limit holds when the body's field wins too (schemathesis, seed 1)
+    over = bad(http, "/v1/plan?simulations=1000000", {"observation": obs60(), "simulations": None})
+    assert "exceeds the limit" in str(over)
     for sims in (8, 4):  # both given is refused, even when they agree (the schema says so too)
         two = {"observation": obs60(), "simulations": 4, "planner": {"simulations": sims}}
         assert "not both" in bad(http, "/v1/plan", two)[0]["msg"]

@@ -149,6 +149,8 @@ async def score(
 
 
 def _plan(raw: bytes, kind: str, query: dict[str, Any], rt: ModelRuntime, metrics: Any) -> Response:
+    if query["simulations"] is not None:  # refused above the limit even where the body's wins
+        rt.planner_config(query["simulations"], None)
     if kind == "application/json":
         body = _parse_json(schemas.PlanRequest, raw)
         fields = body.model_fields_set
