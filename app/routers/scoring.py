@@ -149,11 +149,11 @@ async def score(
 
 
 def _plan(raw: bytes, kind: str, query: dict[str, Any], rt: ModelRuntime, metrics: Any) -> Response:
-    if query["simulations"] is not None:  # refused above the limit even where the body's wins
-        rt.planner_config(query["simulations"], None)
     if kind == "application/json":
         body = _parse_json(schemas.PlanRequest, raw)
         fields = body.model_fields_set
+        if "simulations" in fields and query["simulations"] is not None:
+            rt.planner_config(query["simulations"], None)  # the query's limit holds all the same
         args = {k: getattr(body, k) if k in fields else v for k, v in query.items()}
         obs = np.asarray(body.observation, np.float32)
         planner = body.planner.overrides() if body.planner else None
