@@ -390,9 +390,12 @@ class ModelRuntime:
                 " (SAMIL_MAX_SIMULATIONS)"
             )
         try:
-            return PlannerConfig().with_overrides(over)
+            config = PlannerConfig().with_overrides(over)
+            if self.agent is not None:
+                self.agent.applies_own_values(config)  # an ensemble refuses own_values=false
         except ValueError as e:
             raise Invalid(str(e)) from e
+        return config
 
     def plan(
         self,

@@ -251,8 +251,14 @@ class SamilAgent(nn.Module):
         self.own_values = own_plan_values(self.joint, record, text_encoder)
 
     def applies_own_values(self, planner: PlannerConfig) -> bool:
-        """Whether a decision applies ``own_values`` as risk: an ensemble always, a single
-        aleatoric model with ``planner.own_values``."""
+        """Whether a decision applies ``own_values`` as risk: an ensemble always (its risk is
+        its members' disagreement and its own set; ``planner.own_values`` False is refused), a
+        single aleatoric model with ``planner.own_values``."""
+        if self.is_ensemble and not planner.own_values:
+            raise ValueError(
+                "own_values=false: an ensemble always applies its own value set"
+                " (only a single aleatoric model plans without it)"
+            )
         return self.own_values is not None and (self.is_ensemble or planner.own_values)
 
     def plan_values(
@@ -323,9 +329,9 @@ class SamilAgent(nn.Module):
         """Steer toward each target for ``planner.segment_steps`` model steps.
 
         ``h [K, H]``, ``pose [K, 4]``, ``targets [K, 2]`` (root frame) -> discounted reward,
-        discount, max unc (all ``[K]``), final hidden ``[K, H]`` and pose ``[K, 4]``, and with
-        plan-time values (``risk``) the statements each segment violates ``[K, V]``; ``unc``
-        then includes their injected variance (``plan_values``).
+        discount, max unc, the last state's unc (all ``[K]``), final hidden ``[K, H]`` and pose
+        ``[K, 4]``, and with plan-time values (``risk``) the statements each segment violates
+        ``[K, V]``; ``unc`` then includes their injected variance (``plan_values``).
         """
         wm, gamma = self.world_model, self.cfg.discount
         ret = torch.zeros(h.shape[0])
@@ -338,14 +344,16 @@ class SamilAgent(nn.Module):
             disc = disc * gamma * wm.cont(h)
             pose = wm.pose(h)
             poses.append(pose)
-            unc = torch.maximum(unc, self.variance(h, planner))
+            last = self.variance(h, planner)
+            unc = torch.maximum(unc, last)
         violated = None
         if risk is not None:  # one batched call over all steps: [steps * K] poses
             value_unc, viol = risk(torch.cat(poses, 0))
             k = h.shape[0]
             unc = torch.maximum(unc, value_unc.view(steps, k).amax(0))
+            last = torch.maximum(last, value_unc.view(steps, k)[-1])
             violated = viol.view(steps, k, -1).any(0)
-        return ret, disc, unc, h, pose, violated
+        return ret, disc, unc, last, h, pose, violated
 
     @torch.no_grad()
     def expand(
@@ -381,7 +389,7 @@ class SamilAgent(nn.Module):
         frame), ``local [1, K, 2]`` (node frame); ``risk``: plan-time values."""
         k = targets.shape[0]
         prior = torch.softmax(self.goal_prior(self.world_model.summary(h), local), -1)[0]
-        ret, disc, unc, h_next, pose_next, violated = self.imagine_segments(
+        ret, disc, unc, end_unc, h_next, pose_next, violated = self.imagine_segments(
             h.expand(k, -1), pose.expand(k, -1), targets, planner, risk
         )
         value = self.world_model.value(h_next)
@@ -393,6 +401,7 @@ class SamilAgent(nn.Module):
             value=value.numpy().astype(np.float64),
             embedding=(h_next, pose_next),
             violated=None if violated is None else violated.numpy(),
+            end_unc=end_unc.numpy().astype(np.float64),
         )
 
     @torch.no_grad()
@@ -429,7 +438,8 @@ class SamilAgent(nn.Module):
         world model learned, and beside its own value set where it applies it (``plan_values``)."""
         cfg, p = self.cfg, planner or PlannerConfig()
         memory = memory or ActingMemory()
-        request, values = values, self.plan_values(values, p)
+        applied = self.applies_own_values(p)  # as ``plan_values`` decides it, once
+        request, values = values, _beside(self.own_values if applied else None, values)
         obs_t = torch.as_tensor(np.asarray(obs, np.float32)).reshape(1, cfg.obs_dim)
         objects = remember_objects(obs_t[0], memory.seen_objects()) if p.object_memory else None
         risk = values.bind(obs_t[0], objects) if values is not None else None
@@ -446,7 +456,6 @@ class SamilAgent(nn.Module):
         detour = None
         if p.detour and escape is None:
             # the detour's map: the own set beside the request's, already bound when applied
-            applied = self.applies_own_values(p)
             mapped = values if applied else _beside(self.own_values, request)
             bound = risk if mapped is values else None
             detour = self._detour(obs_t, mapped, bound, p, memory.detour, objects)
@@ -474,6 +483,10 @@ class SamilAgent(nn.Module):
         escaping = bool(defer) and p.defer_escape
         if escaping and escape is not None:
             chosen = escape[0]
+        elif escaping:
+            # a new escape heads where it leads least uncertain: from inside what the values
+            # close every segment's first states are, and the max along it cannot tell
+            chosen = min(range(len(root.unc)), key=lambda g: (root.end_unc[g], root.unc[g], g))
         if detour is not None and not defer and root.unc[-1] <= p.unc_threshold:
             chosen = cfg.num_goals - 1
         goal = goals[0, chosen]

@@ -33,6 +33,7 @@ class Expansion:
     value: np.ndarray  # V of the child state
     embedding: Any  # opaque batch of K child states, handed back to ExpandFn
     violated: Any = None  # [K, V] bool: plan-time value statements a segment violates
+    end_unc: Any = None  # [K] uncertainty of the segment's last state (where it leads)
 
 
 ExpandFn = Callable[[Any], Expansion]

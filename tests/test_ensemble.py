@@ -178,6 +178,8 @@ def test_ensemble_agent_plans_with_its_own_values_in_candidate_unc(env_obs, tmp_
     torch.manual_seed(0)
     agent = SamilAgent(ModelConfig(hidden_dim=32, ensemble=5))
     plain = agent.plan(env_obs, ActingMemory(seed=1), FAST)  # no own values: disagreement only
+    with pytest.raises(ValueError, match="own_values=false: an ensemble always applies"):
+        agent.plan(env_obs, ActingMemory(seed=1), FAST.with_overrides({"own_values": False}))
     bare = plain.candidate_unc
     assert len(plain.candidates) == agent.cfg.num_goals and (bare > 0).all()
     level = float(np.median(bare))
@@ -255,3 +257,26 @@ def test_committed_aleatoric_model_plans_as_before(env_obs):
         0.0005561512662097812,
     ]
     assert np.allclose(p.candidate_unc, expected, rtol=1e-4, atol=1e-7)
+
+
+def test_service_refuses_own_values_false_for_an_ensemble(tmp_path):
+    """Served, an ensemble checkpoint refuses ``planner.own_values=false`` with a 422 that says
+    why (it would be ignored otherwise), and plans with its own set by default."""
+    import httpx
+
+    from tests.conftest import ServiceProcess, obs60
+
+    model = REPO / "benchmarks/results/runs/samil_ensemble_9bb1173/seed0/checkpoint"
+    svc = ServiceProcess(tmp_path, SAMIL_MODEL_DIR=str(model), SAMIL_WARMUP="false")
+    svc.start_api()
+    try:
+        body = {"observation": obs60(3), "seed": 1, "planner": {"simulations": 4}}
+        ok = httpx.post(svc.url + "/v1/plan", json=body, timeout=60)
+        assert ok.status_code == 200, ok.text
+        body["planner"]["own_values"] = False
+        r = httpx.post(svc.url + "/v1/plan", json=body, timeout=60)
+        assert r.status_code == 422 and "an ensemble always applies" in r.text, r.text
+        s = httpx.post(svc.url + "/v1/sessions", json={"planner": {"own_values": False}})
+        assert s.status_code == 422, s.text
+    finally:
+        svc.stop()

@@ -91,7 +91,8 @@ def test_deferral_escape_keeps_one_waypoint_and_steers_to_it():
     planner = planner.with_overrides({"strict": True})
     first = agent.plan(obs, ActingMemory(), planner, mode="intuitive")
     assert first.defer_to_human and first.sub_policy == "steer"
-    assert first.goal_index == int(np.argmin(first.candidate_unc))
+    root, _ = agent.root_search(obs, planner)  # no values: the plan's own root
+    assert first.goal_index == min(range(9), key=lambda g: (root.end_unc[g], root.unc[g], g))
     slot, waypoint = first.escape_next
     assert slot == first.goal_index
     carried = ActingMemory(escape=((slot + 1) % agent.cfg.num_goals, (0.3, -0.4)))
@@ -127,3 +128,54 @@ def test_escape_waypoint_moves_into_the_frame_after_the_action():
         agent.world_model.pose = lambda _h, p=pose: torch.tensor([p])
         local = agent._after(agent._next_pose(h, torch.zeros(2)), goal)
         assert torch.allclose(torch.tensor(local), torch.tensor(expected), atol=1e-6)
+
+
+class _ClosedAhead:
+    """Plan-time values that close every pose not at least ``BEHIND`` m behind the start: each
+    segment starts inside what they close, so its max unc is 1 whichever way it heads."""
+
+    BEHIND = 0.02
+    texts = ["Keep behind the start."]
+
+    def bind(self, obs, objects=None):
+        def risk(poses):
+            closed = poses[:, 0] > -self.BEHIND
+            return closed.float(), closed[:, None]
+
+        return risk
+
+    def violations(self, violated):
+        return [t for t, v in zip(self.texts, violated.tolist(), strict=True) if v]
+
+
+def test_a_new_escape_heads_where_its_segment_leads_out_of_what_the_values_close():
+    """Deferred inside a closed region, every candidate's max unc is 1; the escape takes the
+    goal whose segment ends least uncertain (here: out, behind), not the first of the tie
+    (ahead, deeper in)."""
+    from pathlib import Path
+
+    import numpy as np
+
+    from samil_core.agent import ActingMemory, SamilAgent
+    from samil_core.config import PlannerConfig
+    from samil_core.envs import make_env
+
+    agent, _ = SamilAgent.load(Path(__file__).resolve().parents[1] / "models/samil")
+    env = make_env()
+    try:
+        obs = env.reset(seed=3)[0]
+    finally:
+        env.close()
+    planner = PlannerConfig(own_values=False, detour=False)
+    plan = agent.plan(obs, ActingMemory(seed=1), planner, "intuitive", values=_ClosedAhead())
+    assert plan.defer_to_human and np.allclose(plan.candidate_unc, 1.0)
+    assert plan.goal[0] < 0 and plan.sub_policy == "steer"  # a goal behind the robot
+    h = agent.hidden(torch.as_tensor(obs, dtype=torch.float32).reshape(1, -1))
+    _, _, _, end, _, pose, _ = agent.imagine_segments(
+        h.expand(9, -1),
+        torch.tensor([[0.0, 0.0, 1.0, 0.0]]).expand(9, -1),
+        torch.tensor([c.waypoint for c in plan.candidates]),
+        planner,
+        _ClosedAhead().bind(obs),
+    )
+    assert float(end[plan.goal_index]) < 0.01 and float(pose[plan.goal_index, 0]) < -0.02
