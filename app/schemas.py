@@ -175,7 +175,7 @@ class PlannerSettings(_Request):
     own_values: bool | None = Field(
         None,
         description="apply the model's own value set at plan time beside its variance"
-        " (an ensemble always does)",
+        " (an ensemble always does: false is refused)",
     )
     variance_weight: float | None = Field(
         None, gt=0, le=10, description="weight on the world model's variance (eq. 3)"
