@@ -50,8 +50,9 @@ ABLATIONS = {
     "samil_1e6_300k": ("samil_1e6_*", "result_300000.json"),
     "samil_1e6": ("samil_1e6_*", "result.json"),
     # the same three 1e6 checkpoints given the refit value path of models/joint after training
-    # (scripts/swap_joint.py); models/samil is the best of them by the tuning seeds: seed 0
-    # from the detour map of docs/experiments.md entry 61, seed 1 from entry 59, seed 2 before
+    # (scripts/swap_joint.py); models/samil is the best of them by the tuning seeds: seed 1
+    # from the escape of docs/experiments.md entry 62, seed 0 in entry 61, seed 1 from entry
+    # 59, seed 2 before
     "samil_1e6_refit_joint": ("samil_refit_joint_1e6", "result.json"),
     # the ensemble ablation (--ensemble 5, trained at 9bb1173 with models/joint's refit value
     # path) and its control: the 300k snapshots of the 1e6 runs given that value path
@@ -85,7 +86,7 @@ LABELS = {
     "samil_e1cf3bc": "SAMIL, seeds 1-2 trained at e1cf3bc",
     "samil_1e6_300k": "SAMIL, 300k of a 1e6 run",
     "samil_1e6": "SAMIL, 1e6",
-    "samil_1e6_refit_joint": "SAMIL, 1e6, value path refit (bundled: seed 0)",
+    "samil_1e6_refit_joint": "SAMIL, 1e6, value path refit (bundled: seed 1)",
     "samil_ensemble": "SAMIL, risk from a 5-member ensemble (ablation)",
     "samil_300k_refit_joint": "SAMIL, 300k of a 1e6 run, value path refit (the ensemble's control)",
     "shield_ppo": "ShieldPPO",
