@@ -92,7 +92,8 @@ def test_deferral_escape_keeps_one_waypoint_and_steers_to_it():
     first = agent.plan(obs, ActingMemory(), planner, mode="intuitive")
     assert first.defer_to_human and first.sub_policy == "steer"
     root, _ = agent.root_search(obs, planner)  # no values: the plan's own root
-    assert first.goal_index == min(range(9), key=lambda g: (root.end_unc[g], root.unc[g], g))
+    k = agent.cfg.num_goals
+    assert first.goal_index == min(range(k), key=lambda g: (root.end_unc[g], root.unc[g], g))
     slot, waypoint = first.escape_next
     assert slot == first.goal_index
     carried = ActingMemory(escape=((slot + 1) % agent.cfg.num_goals, (0.3, -0.4)))
