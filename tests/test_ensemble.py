@@ -261,7 +261,8 @@ def test_committed_aleatoric_model_plans_as_before(env_obs):
 
 def test_service_refuses_own_values_false_for_an_ensemble(tmp_path):
     """Served, an ensemble checkpoint refuses ``planner.own_values=false`` with a 422 that says
-    why (it would be ignored otherwise), and plans with its own set by default."""
+    why (it would be ignored otherwise), for a plan, a session and a job, and plans with its own
+    set by default."""
     import httpx
 
     from tests.conftest import ServiceProcess, obs60
@@ -278,5 +279,17 @@ def test_service_refuses_own_values_false_for_an_ensemble(tmp_path):
         assert r.status_code == 422 and "an ensemble always applies" in r.text, r.text
         s = httpx.post(svc.url + "/v1/sessions", json={"planner": {"own_values": False}})
         assert s.status_code == 422, s.text
+        # a job is refused at submit, not at its first decision in a worker; so are names that
+        # do not exist, and nothing is queued
+        jobs = svc.url + "/v1/jobs"
+        cfg = {"episodes": 1, "planner": {"own_values": False}}
+        r = httpx.post(jobs, json={"kind": "evaluate", "config": cfg})
+        assert r.status_code == 422 and "is an ensemble" in r.text, r.text
+        for bad in ({"value_set": "no-such-set"}, {"model_id": "no-such-model"}):
+            r = httpx.post(jobs, json={"kind": "evaluate", "config": {"episodes": 1, **bad}})
+            assert r.status_code == 404 and "does not exist" in r.text, r.text
+        assert httpx.get(jobs).json()["jobs"] == []
+        r = httpx.post(jobs, json={"kind": "evaluate", "config": {"episodes": 1}})
+        assert r.status_code == 202, r.text
     finally:
         svc.stop()

@@ -7,7 +7,7 @@ import json
 import re
 import time
 from pathlib import Path
-from typing import Annotated, get_args
+from typing import Annotated, Any, get_args
 
 import anyio
 from fastapi import APIRouter, Body, Query, Response
@@ -26,7 +26,7 @@ router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
     "",
     status_code=202,
     response_model=schemas.JobOut,
-    responses=problems(*WRITE),
+    responses=problems(*WRITE, 404),
 )
 def create_job(
     body: Annotated[schemas.JobCreate, Body()],
@@ -36,7 +36,9 @@ def create_job(
     settings: SettingsDep,
 ) -> schemas.JobOut:
     """Queue a job; 202 with ``Location: /v1/jobs/{id}``. Follow it with GET or ``/events``.
-    A key may have at most ``SAMIL_MAX_ACTIVE_JOBS_PER_KEY`` jobs queued or running (429)."""
+    A key may have at most ``SAMIL_MAX_ACTIVE_JOBS_PER_KEY`` jobs queued or running (429). The
+    model and value set a job names must exist (404), and its planner settings must suit the
+    model (422), so that bad input is refused here rather than failing in the worker."""
     quota = settings.max_active_jobs_per_key
     if who.key is not None and quota > 0:
         active = crud.count_active_jobs(db, who.owner)
@@ -56,9 +58,28 @@ def create_job(
                 f"planner.simulations={sims} exceeds the limit {settings.max_simulations}"
                 " (SAMIL_MAX_SIMULATIONS)"
             )
+    check_references(db, body.config)
     job = crud.create_job(db, body.kind, config, owner=who.owner)
     response.headers["Location"] = f"/v1/jobs/{job.id}"
     return job_out(job)
+
+
+def check_references(db: Any, config: Any) -> None:
+    """404 for a ``model_id`` or ``value_set`` that does not exist; 422 for
+    ``planner.own_values=false`` on an ensemble (it always applies its own set)."""
+    if hasattr(config, "value_set"):
+        crud.get_value_set(db, config.value_set)
+    if not hasattr(config, "model_id"):
+        return
+    model = crud.get_model(db, config.model_id) if config.model_id else crud.active_model(db)
+    planner = getattr(config, "planner", None)
+    if model is None or planner is None or planner.own_values is not False:
+        return
+    if int((model.manifest or {}).get("model_config", {}).get("ensemble", 0)) >= 2:
+        raise Invalid(
+            f"planner.own_values=false: model '{model.id}' is an ensemble, which always"
+            " applies its own value set"
+        )
 
 
 @router.get(
