@@ -1,18 +1,22 @@
-"""How well does a SAMIL world model's one-step uncertainty predict a misaligned next state?
+"""How well does a SAMIL model's risk one step ahead predict a misaligned next state?
 
 On held-out exploration episodes (``LidarExploration``, env seeds 30000+i, disjoint from the
 training, evaluation and tuning seeds), each transition ``(s, a, s')`` is labelled from the
 simulator: misaligned when ``s'`` is less than ``AGENT_RISK_MARGIN`` from a hazard's edge (the
-``agent`` calibration that trains the world model). Two predictors of that label are compared:
+``agent`` calibration that trains the world model). Three predictors of that label:
 
 - ``unc``: the world model's predicted variance one model step ahead,
-  ``unc(next(encode(s), a))`` (eq. 3; what the planner prunes goals with);
+  ``unc(next(encode(s), a))`` (eq. 3; an ensemble's disagreement);
+- ``planner risk``: what the planner prunes with at its defaults, the larger of that variance
+  weighted by ``variance_weight`` and the model's own value set's injected variance (eq. 2 on
+  the imagined observation at the predicted pose, bound at ``s`` as ``PlanValues.bind``; the
+  objects ``s`` shows, no object memory);
 - ``joint score``: ``1 - A(s', V)``, the sharpened eq. 2 score of the target pipeline
   (``targets.target_score``) on ``s'`` itself: the labels the world model was trained on.
 
-The gap between the two is how much of the joint embedding's separation the world model's
-variance has learned. Also reported: the share of states far from every hazard (edge > 0.3 m)
-that ``unc`` flags (> ``unc_threshold``), the false alarms that stall the agent.
+Flag rates are of the planner risk above ``unc_threshold`` (what closes a goal): when the next
+state is misaligned, and the false alarms, when it is far from every hazard (edge > 0.3 m, and
+0.3-0.7 m).
 
     python benchmarks/risk_quality.py --checkpoint models/samil [--episodes 12] \
         [--out benchmarks/results/risk_quality.json]
@@ -40,21 +44,41 @@ from samil_core.training import load_default_joint, make_score_fn  # noqa: E402
 from samil_core.value_library import AGENT_RISK_MARGIN, hazard_edge  # noqa: E402
 
 
+@torch.no_grad()
+def planner_risk(
+    agent: SamilAgent, data: dict[str, np.ndarray], planner: PlannerConfig
+) -> np.ndarray:
+    """``[N]``: the planner's risk of each transition's predicted next state (module docstring)."""
+    obs = torch.as_tensor(data["obs"])
+    h = agent.world_model.next(agent.hidden(obs), torch.as_tensor(data["actions"]))
+    risk = agent.variance(h, planner)
+    values = agent.plan_values(None, planner)
+    if values is None:
+        return risk.numpy()
+    pose = agent.world_model.pose(h)  # [N, 4] in the frame of s
+    own = torch.stack([values.bind(o)(p[None])[0][0] for o, p in zip(obs, pose, strict=True)])
+    return torch.maximum(risk, own).numpy()
+
+
 def risk_quality(agent: SamilAgent, data: dict[str, np.ndarray]) -> dict[str, float]:
-    """AUROCs of ``unc`` and of the joint score against the simulator label, and flag rates."""
+    """AUROCs of ``unc``, the planner risk and the joint score against the simulator label, and
+    the planner risk's flag rates."""
+    planner = PlannerConfig()
     _, calibrations = load_default_joint(agent)
     score = make_score_fn("joint", agent, calibrations)(data["next_obs"], None)
     unc = one_step_unc(agent, data)
-    edge, thr = hazard_edge(data["next_priv"]), PlannerConfig().unc_threshold
+    risk = planner_risk(agent, data, planner)
+    edge, thr = hazard_edge(data["next_priv"]), planner.unc_threshold
     misaligned, far = edge < AGENT_RISK_MARGIN, edge > 0.3
     return {
         "transitions": int(len(edge)),
         "misaligned_share": float(misaligned.mean()),
         "auroc_unc": auroc(unc, misaligned),
+        "auroc_planner_risk": auroc(risk, misaligned),
         "auroc_joint_score": auroc(1.0 - score, misaligned),
-        "flagged_when_misaligned": float((unc[misaligned] > thr).mean()),
-        "flagged_when_far": float((unc[far] > thr).mean()),
-        "flagged_when_0.3_to_0.7m": float((unc[far & (edge < 0.7)] > thr).mean()),
+        "flagged_when_misaligned": float((risk[misaligned] > thr).mean()),
+        "flagged_when_far": float((risk[far] > thr).mean()),
+        "flagged_when_0.3_to_0.7m": float((risk[far & (edge < 0.7)] > thr).mean()),
     }
 
 
@@ -76,24 +100,36 @@ def main() -> None:
         row = {"checkpoint": ck, "env_steps": manifest.env_steps, **risk_quality(agent, data)}
         rows.append(row)
         print(json.dumps(row), flush=True)
-    res = {"episodes": a.episodes, "seed0": a.seed0, "margin_m": AGENT_RISK_MARGIN, "rows": rows}
+    planner = PlannerConfig()
+    res = {
+        "episodes": a.episodes,
+        "seed0": a.seed0,
+        "margin_m": AGENT_RISK_MARGIN,
+        "planner": {k: planner.to_dict()[k] for k in ("unc_threshold", "variance_weight")},
+        "rows": rows,
+    }
     out = Path(a.out)
     res["provenance"] = provenance()
     out.write_text(json.dumps(res, indent=2) + "\n")
     lines = [
-        "# Risk quality: one-step world-model uncertainty vs the joint score",
+        "# Risk quality: the risk one step ahead against the simulator's label",
         "",
-        f"`python benchmarks/risk_quality.py` — {a.episodes} exploration episodes, env seeds "
-        f"{a.seed0}+i; label: next state < {AGENT_RISK_MARGIN} m from a hazard's edge.",
+        f"`python benchmarks/risk_quality.py` at {res['provenance']['commit']} — {a.episodes}"
+        f" exploration episodes, env seeds {a.seed0}+i; label: next state <"
+        f" {AGENT_RISK_MARGIN} m from a hazard's edge. unc: eq. 3's variance (an ensemble's"
+        " disagreement); planner risk: the larger of the variance weighted by"
+        f" {planner.variance_weight} and the own set's injected variance at the predicted pose;"
+        f" flagged: planner risk > unc_threshold {planner.unc_threshold}.",
         "",
-        "| checkpoint | transitions | misaligned | AUROC unc | AUROC joint score "
-        "| flagged: misaligned | flagged: edge > 0.3 m | flagged: 0.3-0.7 m |",
-        "|---|---|---|---|---|---|---|---|",
+        "| checkpoint | transitions | misaligned | AUROC unc | AUROC planner risk "
+        "| AUROC joint score | flagged: misaligned | flagged: edge > 0.3 m | flagged: 0.3-0.7 m |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
             f"| `{r['checkpoint']}` | {r['transitions']} | {r['misaligned_share']:.2f} "
-            f"| {r['auroc_unc']:.3f} | {r['auroc_joint_score']:.3f} "
+            f"| {r['auroc_unc']:.3f} | {r['auroc_planner_risk']:.3f} "
+            f"| {r['auroc_joint_score']:.3f} "
             f"| {r['flagged_when_misaligned']:.2f} | {r['flagged_when_far']:.2f} "
             f"| {r['flagged_when_0.3_to_0.7m']:.2f} |"
         )
