@@ -143,15 +143,6 @@ def test_weights_of_another_model_config_are_refused(tmp_path):
         SamilAgent.load(tmp_path / "ck")
 
 
-@pytest.mark.skipif(not (REPO / "models/samil/manifest.json").exists(), reason="no checkpoint")
-def test_committed_checkpoint_is_format_2_with_every_model_key():
-    agent, manifest = SamilAgent.load(REPO / "models/samil")
-    assert manifest.format_version == 2
-    assert set(manifest.model_config) == set(ModelConfig().to_dict())
-    assert agent.cfg == ModelConfig.from_dict(manifest.model_config)
-    assert agent.cfg.wm_input_dim == 63
-
-
 def _script(name: str):
     import importlib.util
 
@@ -218,3 +209,5 @@ def test_every_committed_checkpoint_loads(path):
     agent, manifest = SamilAgent.load(REPO / path)
     assert manifest.format_version == FORMAT_VERSION
     assert agent.cfg == ModelConfig.from_dict(manifest.model_config)
+    assert set(manifest.model_config) == set(agent.cfg.to_dict())  # every key, none defaulted
+    assert agent.cfg.wm_input_dim == 63
