@@ -119,9 +119,13 @@ def remember_objects(obs: Tensor, remembered: Objects | None) -> Objects:
     A pseudo-lidar bin reads only its closest object, so one observation shows about a third
     of the hazards within range (seed 20013, decision 56: 3 of 8); the others come back from
     earlier decisions, carried into this frame by the pose head (``Plan.objects_next``). A
-    remembered object is dropped when one the lidar shows now is within ``SAME_OBJECT`` of it,
-    when it is out of range, or when its own bin reads less than its closeness (the bin would
-    read at least that much if it were there; ``SEEN_SLACK`` allows for the pose head's drift).
+    remembered object is dropped when it is out of range, or when its own bin reads less than
+    its closeness (the bin would read at least that much if it were there; ``SEEN_SLACK``
+    allows for the pose head's drift). One the lidar shows again (within ``SAME_OBJECT``) is
+    drawn halfway between the two readings: a neighbour's reading inflates the aliasing an
+    angle is read from, so one reading of a hazard is off by up to 0.17 m, and a gap between two
+    hazards opened and shut from one decision to the next (seed 20013, docs/experiments.md,
+    entry 63).
     """
     points, groups = lidar_points(obs)
     if remembered is None or len(remembered[0]) == 0:
@@ -130,7 +134,11 @@ def remember_objects(obs: Tensor, remembered: Objects | None) -> Objects:
     keep = torch.isin(old_groups, torch.tensor(STATIC_GROUPS))
     dist = old.norm(dim=-1)
     keep &= dist < LIDAR_MAX_DIST
-    same = (old_groups[:, None] == groups[None]) & (torch.cdist(old, points) < SAME_OBJECT)
+    gap = torch.cdist(old, points)
+    same = (old_groups[:, None] == groups[None]) & (gap < SAME_OBJECT) & keep[:, None]
+    if bool(same.any()):
+        nearest = torch.where(same, gap, torch.inf).argmin(0)  # [n now]: its remembered match
+        points = torch.where(same.any(0)[:, None], 0.5 * (points + old[nearest]), points)
     keep &= ~same.any(-1)
     ang = torch.atan2(old[:, 1], old[:, 0]) % (2 * math.pi)
     bins = (ang / BIN).floor().long().clamp(0, LIDAR_BINS - 1)

@@ -30,6 +30,7 @@ from samil_core.plan_values import (
     detour_waypoint,
     imagined_observations,
     lidar_objects,
+    lidar_points,
     line_blocked,
     new_statements,
     remember_objects,
@@ -471,7 +472,7 @@ def _obs_with(hazards: list[tuple[float, float]]) -> torch.Tensor:
 def test_remembered_hazards_stay_where_the_lidar_cannot_deny_them():
     """A pseudo-lidar bin reads only its closest object: a hazard behind a closer one is kept
     from memory, one where the bin reads less than it would is dropped, and one the lidar shows
-    again is taken from the lidar (not twice)."""
+    again is drawn once, halfway between its two readings."""
     near = (0.8, 0.05)
     obs = _obs_with([near])
     remembered = (
@@ -481,7 +482,9 @@ def test_remembered_hazards_stay_where_the_lidar_cannot_deny_them():
     points, groups = remember_objects(obs, remembered)
     hazards = points[groups == 1]
     assert len(hazards) == 2  # the lidar's own, and the one behind it
-    assert torch.allclose(hazards[0], torch.tensor(near), atol=1e-3)
+    seen = lidar_points(obs)[0][0]  # the lidar's own reading of the near one
+    assert torch.allclose(seen, torch.tensor(near), atol=1e-3)
+    assert torch.allclose(hazards[0], 0.5 * (seen + torch.tensor([0.82, 0.06])), atol=1e-6)
     assert torch.allclose(hazards[1], torch.tensor([2.0, 0.12]))
     assert not bool((groups == 0).any())
 
