@@ -391,8 +391,11 @@ DETOUR_REACH = 0.6  # m along the way: where the detour's waypoint is (the goal 
 SIGHT_POINTS = 12  # checks on the straight way to the goal
 # a way through the previous decision's waypoint is kept while it is at most this much longer
 # than the shortest: with two ways of about equal length around an obstacle, the shortest one
-# changes side from one decision to the next and the agent, steered back and forth, stays put
-DETOUR_KEEP = 1.1
+# changes side from one decision to the next and the agent, steered back and forth, stays put.
+# 1.5, not 1.1: where a gap between two hazards opens and shuts, the way through it is much
+# shorter than the way round; at 1.1 the robot turned back each time it opened (tuning seeds
+# 20000-20039, three checkpoints: +0.71 +- 0.34 return paired, cost 0.00; experiments, entry 63)
+DETOUR_KEEP = 1.5
 
 
 def line_blocked(risk: RiskFn, goal: Tensor, threshold: float) -> bool:
