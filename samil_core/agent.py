@@ -254,11 +254,7 @@ class SamilAgent(nn.Module):
         """Whether a decision applies ``own_values`` as risk: an ensemble always (its risk is
         its members' disagreement and its own set; ``planner.own_values`` False is refused), a
         single aleatoric model with ``planner.own_values``."""
-        if self.is_ensemble and not planner.own_values:
-            raise ValueError(
-                "own_values=false: an ensemble always applies its own value set"
-                " (only a single aleatoric model plans without it)"
-            )
+        planner.check_suits(self.cfg)
         return self.own_values is not None and (self.is_ensemble or planner.own_values)
 
     def plan_values(

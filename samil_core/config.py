@@ -180,6 +180,15 @@ class PlannerConfig:
         if not 1 <= self.mpc_elites <= self.mpc_samples:
             raise ValueError(f"mpc_elites must be in [1, mpc_samples], got {self.mpc_elites}")
 
+    def check_suits(self, model: ModelConfig) -> None:
+        """Refuse (``ValueError``) settings the model cannot plan with: ``own_values=False``
+        on an ensemble, which always applies its own set (it learned no variance for it)."""
+        if model.ensemble >= 2 and not self.own_values:
+            raise ValueError(
+                "own_values=false: an ensemble always applies its own value set"
+                " (only a single aleatoric model plans without it)"
+            )
+
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 

@@ -18,6 +18,7 @@ from app.convert import job_out
 from app.deps import DatabaseDep, DbDep, PrincipalDep, ReadAccess, SettingsDep, WriteAccess
 from app.errors import Invalid, NotFound, TooMany
 from app.routers import READ, WRITE, problems
+from samil_core.config import ModelConfig, PlannerConfig
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 
@@ -75,11 +76,13 @@ def check_references(db: Any, config: Any) -> None:
     planner = getattr(config, "planner", None)
     if model is None or planner is None or planner.own_values is not False:
         return
-    if int((model.manifest or {}).get("model_config", {}).get("ensemble", 0)) >= 2:
-        raise Invalid(
-            f"planner.own_values=false: model '{model.id}' is an ensemble, which always"
-            " applies its own value set"
-        )
+    model_config = (model.manifest or {}).get("model_config")
+    if not model_config:
+        return
+    try:  # the rule the agent applies at a decision (samil_core.config)
+        PlannerConfig(own_values=False).check_suits(ModelConfig.from_dict(model_config))
+    except ValueError as e:
+        raise Invalid(f"planner.{e}: model '{model.id}' is an ensemble") from e
 
 
 @router.get(
