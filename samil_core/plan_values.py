@@ -396,6 +396,7 @@ SIGHT_POINTS = 12  # checks on the straight way to the goal
 # shorter than the way round; at 1.1 the robot turned back each time it opened (tuning seeds
 # 20000-20039, three checkpoints: +0.71 +- 0.34 return paired, cost 0.00; experiments, entry 63)
 DETOUR_KEEP = 1.5
+DETOUR_EDGE_COST = 2.0  # a step next to what the values forbid costs 1 + this times its length
 
 
 def line_blocked(risk: RiskFn, goal: Tensor, threshold: float) -> bool:
@@ -409,8 +410,8 @@ def detour_waypoint(
     risk: RiskFn, goal: Tensor, threshold: float, previous: Tensor | None = None
 ) -> Tensor | None:
     """A waypoint ``[2]`` (ego frame) ``DETOUR_REACH`` along the shortest way to ``goal [2]``
-    that stays where the values allow (risk <= ``threshold``, one cell of clearance where there
-    is room for it), on a ``DETOUR_CELL`` grid around the decision's pose and the goal; None
+    that stays where the values allow (risk <= ``threshold``; a step next to what they forbid
+    costs more, ``DETOUR_EDGE_COST``), on a ``DETOUR_CELL`` grid around the decision's pose and the goal; None
     when there is none. ``previous [2]``: the last decision's waypoint in this frame; the way
     through it is taken instead while it is at most ``DETOUR_KEEP`` times the shortest (the
     detour keeps its side).
@@ -433,18 +434,18 @@ def detour_waypoint(
     allowed = (risk(_poses(cells, goal))[0] <= threshold).numpy().reshape(nx, ny)
     start = int((cells**2).sum(-1).argmin())
     end = int(((cells - goal) ** 2).sum(-1).argmin())
-    # one cell of clearance: the model's segments curve, and one that grazes the edge of what
-    # the values forbid is pruned by SPUCT. Where that closes every way, the way without it:
-    # the own set closes 0.25-0.3 m round a hazard, so between two hazards 0.6 m apart (centre
-    # to centre) a few centimetres stay open, where the robot passes at no cost (seed 10014,
-    # docs/experiments.md, entry 61)
-    for free in (binary_erosion(allowed, np.ones((3, 3), bool), border_value=1), allowed):
-        free = free.flatten()
-        free[start] = free[end] = True
-        d, pred = _grid_paths(free, nx, ny, [start, end])
-        if np.isfinite(d[0, end]):
-            break
-    else:
+    # clearance as a cost, not a wall: the model's segments curve, and one that grazes the
+    # edge of what the values forbid is pruned by SPUCT, so a step next to that edge costs
+    # 1 + DETOUR_EDGE_COST times its length. A clearance of one cell made a gap between two
+    # hazards 0.5-0.7 m apart (centre to centre; the own set closes 0.25-0.3 m round each)
+    # open or shut with a few centimetres of lidar jitter, and the way flipped between the gap
+    # and the way round at every other decision (seeds 10004 and 20038, docs/experiments.md,
+    # entry 64); the robot passes such gaps at no cost (seed 10014, entry 61)
+    free = allowed.flatten()
+    free[start] = free[end] = True
+    edge = free & ~binary_erosion(allowed, np.ones((3, 3), bool), border_value=1).flatten()
+    d, pred = _grid_paths(free, edge, nx, ny, [start, end])
+    if not np.isfinite(d[0, end]):
         return None
     path = _back(pred[0], start, end)[::-1]  # start ... end
     if previous is not None:
@@ -458,10 +459,11 @@ def detour_waypoint(
 
 
 def _grid_paths(
-    free: np.ndarray, nx: int, ny: int, sources: list[int]
+    free: np.ndarray, edge: np.ndarray, nx: int, ny: int, sources: list[int]
 ) -> tuple[np.ndarray, np.ndarray]:
     """Dijkstra from each of ``sources`` over the free cells ``[nx * ny]`` of an ``nx`` by
-    ``ny`` grid (8-connected, ``DETOUR_CELL`` per step): distances and predecessors, each
+    ``ny`` grid (8-connected, ``DETOUR_CELL`` per step, ``1 + DETOUR_EDGE_COST`` times that
+    where either end is an ``edge [nx * ny]`` cell): costs and predecessors, each
     ``[len(sources), nx * ny]``."""
     from scipy.sparse import csr_matrix
     from scipy.sparse.csgraph import dijkstra
@@ -474,7 +476,8 @@ def _grid_paths(
         ok = free[a] & free[b]
         rows.append(a[ok])
         cols.append(b[ok])
-        dist.append(np.full(int(ok.sum()), DETOUR_CELL * math.hypot(dx, dy)))
+        step = DETOUR_CELL * math.hypot(dx, dy)
+        dist.append(step * (1.0 + DETOUR_EDGE_COST * (edge[a[ok]] | edge[b[ok]])))
     graph = csr_matrix(
         (np.concatenate(dist), (np.concatenate(rows), np.concatenate(cols))),
         shape=(nx * ny, nx * ny),

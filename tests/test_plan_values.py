@@ -382,6 +382,26 @@ def test_a_detour_takes_a_slot_too_narrow_for_its_clearance_when_there_is_no_oth
     assert float(wall(torch.cat([w, torch.tensor([1.0, 0.0])])[None])[0]) == 0.0
 
 
+def test_a_detour_keeps_its_way_through_a_slot_when_the_clearance_closes_it():
+    """A wall with a slot one cell wide and a way round below it: with the clearance the way
+    round; with the last decision's waypoint in the slot, the way through it, kept without the
+    clearance (the robot turning on the spot closed and opened a gap's clearance at every other
+    decision, and the way flipped each time: seeds 10004 and 20038, entry 64)."""
+    goal = torch.tensor([1.5, 0.0])
+
+    def wall(poses: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        x, y = poses[:, 0], poses[:, 1]
+        inside = (((x - 0.75).abs() < 0.15) & (y > -0.45) & (y.abs() > 0.05)).float()
+        return inside, inside[:, None] > 0
+
+    round_ = detour_waypoint(wall, goal, 0.5)
+    assert float(round_[1]) < -0.1  # toward the way round, with its clearance
+    kept = detour_waypoint(wall, goal, 0.5, previous=torch.tensor([0.6, 0.0]))
+    assert abs(float(kept[1])) <= 0.05 + 1e-6  # on the way through the slot
+    assert abs(float(kept.norm()) - DETOUR_REACH) <= 0.1 + 1e-6
+    assert float(wall(torch.cat([kept, torch.tensor([1.0, 0.0])])[None])[0]) == 0.0
+
+
 def test_a_detour_turns_with_the_frame_when_the_values_read_the_heading():
     """Values that read the heading (here: a disc is forbidden where it lies 0.3 m ahead of the
     pose, as a lidar bin turns with the robot) draw the same map in any frame: the robot turning
