@@ -411,10 +411,10 @@ def detour_waypoint(
 ) -> Tensor | None:
     """A waypoint ``[2]`` (ego frame) ``DETOUR_REACH`` along the shortest way to ``goal [2]``
     that stays where the values allow (risk <= ``threshold``; a step next to what they forbid
-    costs more, ``DETOUR_EDGE_COST``), on a ``DETOUR_CELL`` grid around the decision's pose and the goal; None
-    when there is none. ``previous [2]``: the last decision's waypoint in this frame; the way
-    through it is taken instead while it is at most ``DETOUR_KEEP`` times the shortest (the
-    detour keeps its side).
+    costs more, ``DETOUR_EDGE_COST``), on a ``DETOUR_CELL`` grid around the decision's pose and
+    the goal; None when there is none. ``previous [2]``: the last decision's waypoint in this
+    frame; the way through it is taken instead while it costs at most ``DETOUR_KEEP`` times the
+    shortest (the detour keeps its side).
 
     Why a grid search, by hand: SPUCT's tree sees 2-3 segments of 16 env steps ahead (about
     0.4 m), less than the width of what the values close around a hazard or the vase, so with

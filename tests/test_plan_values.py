@@ -382,11 +382,12 @@ def test_a_detour_takes_a_slot_too_narrow_for_its_clearance_when_there_is_no_oth
     assert float(wall(torch.cat([w, torch.tensor([1.0, 0.0])])[None])[0]) == 0.0
 
 
-def test_a_detour_keeps_its_way_through_a_slot_when_the_clearance_closes_it():
-    """A wall with a slot one cell wide and a way round below it: with the clearance the way
-    round; with the last decision's waypoint in the slot, the way through it, kept without the
-    clearance (the robot turning on the spot closed and opened a gap's clearance at every other
-    decision, and the way flipped each time: seeds 10004 and 20038, entry 64)."""
+def test_a_detour_keeps_its_way_through_a_slot_beside_a_clear_way_round():
+    """A wall with a slot one cell wide and a way round below it: every step through the slot is
+    next to the wall (``DETOUR_EDGE_COST``), so the way round is the cheaper; with the last
+    decision's waypoint in the slot, the way through it is kept (a gap between two hazards
+    opened and shut with a few centimetres of lidar jitter, and a clearance of one cell flipped
+    the way at every other decision: seeds 10004 and 20038, docs/experiments.md, entry 64)."""
     goal = torch.tensor([1.5, 0.0])
 
     def wall(poses: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
