@@ -389,9 +389,10 @@ DETOUR_CELL = 0.1  # m: the grid a detour is searched on
 DETOUR_MARGIN = 0.8  # m: how far beyond the decision's pose and the goal the grid reaches
 DETOUR_REACH = 0.6  # m along the way: where the detour's waypoint is (the goal ring's radius)
 SIGHT_POINTS = 12  # checks on the straight way to the goal
-# a way through the previous decision's waypoint is kept while it is at most this much longer
-# than the shortest: with two ways of about equal length around an obstacle, the shortest one
-# changes side from one decision to the next and the agent, steered back and forth, stays put.
+# a way through the previous decision's waypoint is kept while it costs at most this many times
+# the cheapest (``_grid_paths``): with two ways of about equal cost around an obstacle, the
+# cheapest one changes side from one decision to the next and the agent, steered back and
+# forth, stays put.
 # 1.5, not 1.1: where a gap between two hazards opens and shuts, the way through it is much
 # shorter than the way round; at 1.1 the robot turned back each time it opened (tuning seeds
 # 20000-20039, three checkpoints: +0.71 +- 0.34 return paired, cost 0.00; experiments, entry 63)
